@@ -54,6 +54,9 @@ class NormalConfig:
             around them rather than from their own, noisier, outside votes.
         consensus_rounds: passes of that neighbour consensus (count); each pass decides one more
             ring of small patches next to decided ones.
+        min_voting: a patch where fewer than this fraction of the points see anything but exterior
+            on both sides (an open scan) takes the sign of its escape rays instead of its outside
+            votes, when they agree by at least this fraction of its points.
         max_cells: upper bound on the voxel grid size (cells); larger clouds get coarser cells.
         cells_per_point: the grid also stays under this many cells per point (but at least 2^18
             cells), so a small cloud with a far outlier costs milliseconds and a few MB, not a
@@ -69,6 +72,7 @@ class NormalConfig:
     probe_cells: tuple[float, ...] = (2.5, 4.5)
     min_patch: int = 10
     consensus_rounds: int = 8
+    min_voting: float = 0.1
     max_cells: int = 1 << 23
     cells_per_point: int = 256
     chunk: int = 1 << 16
@@ -208,7 +212,8 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
         raise PolysimError(f"normals: shape {nrm.shape} does not match points {pts.shape}")
     if len(pts) > MAX_ORIENT_POINTS:
         sample = np.arange(0, len(pts), -(-len(pts) // MAX_ORIENT_POINTS))
-        signs, confident = orientation_signs(pts[sample], nrm[sample], config)
+        # the raw sample, not ``pts[sample]``: its own unit frame must not be applied on top of the cloud's
+        signs, confident = orientation_signs(np.asarray(points)[sample], np.asarray(normals)[sample], config)
         return _spread_signs(pts, nrm, sample, signs, confident, config.chunk)
     tree = cKDTree(pts)
     dist, index = knn(pts, config.k + 1, config.chunk, tree)
@@ -220,6 +225,16 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
     n_patches = int(label.max()) + 1
     size = np.bincount(label, minlength=n_patches)
     total = np.bincount(label, votes, minlength=n_patches)
+    # Where the exterior leaks in (a scan without a floor, sparse walls) both probes of almost every
+    # point of a wall read exterior, and the few votes are noise; its open side still looks into
+    # empty space, where a ray meets no other sheet.
+    exposed = grid.exposed(pts, oriented, config.probe_cells)
+    leaky = np.bincount(label, exposed, minlength=n_patches) > (1.0 - config.min_voting) * size
+    if leaky.any():
+        rows = np.flatnonzero(leaky[label])
+        escape = np.bincount(label[rows], grid.escape_votes(pts[rows], oriented[rows], max(config.probe_cells) + 1.0),
+                             minlength=n_patches)
+        total = np.where(leaky & (np.abs(escape) >= config.min_voting * size), escape, total)
     patch_sign = np.where(size >= config.min_patch, np.sign(total), 0.0)
     confident = patch_sign[label] != 0
 
@@ -332,8 +347,9 @@ class _VoxelGrid:
         self.cell = cell
         self.origin = lo - pad * cell
         self.shape = tuple(int(s) for s in np.ceil(extent / cell).astype(np.int64) + 2 * pad + 1)
-        marked = np.zeros(self.shape, dtype=bool)
-        marked[self._cells(points)] = True
+        counts = np.zeros(self.shape, dtype=np.int32)
+        np.add.at(counts, self._cells(points), 1)
+        marked = counts > 0
         occupied = ndimage.binary_dilation(marked, structure=np.ones((3, 3, 3), dtype=bool))
         empty_label, _ = ndimage.label(~occupied)
         faces = [empty_label[[0, -1]], empty_label[:, [0, -1]], empty_label[:, :, [0, -1]]]
@@ -343,6 +359,7 @@ class _VoxelGrid:
         state[occupied] = self.OCCUPIED
         state[exterior] = self.EXTERIOR
         self.state = state
+        self.dense = counts >= 2  # cells of a sheet, not of a lone outlier
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Grid index tuple of each point (clamped to the grid)."""
@@ -358,6 +375,27 @@ class _VoxelGrid:
             behind = self.state[self._cells(points - h * self.cell * normals)]
             votes += 0.5 * (ahead.astype(np.float64) - behind) / len(probes)
         return votes
+
+    def exposed(self, points: np.ndarray, normals: np.ndarray, probes: tuple[float, ...]) -> np.ndarray:
+        """Per point, whether every probe on both sides reads exterior."""
+        out = np.ones(len(points), dtype=bool)
+        for h in probes:
+            for sign in (1.0, -1.0):
+                out &= self.state[self._cells(points + sign * h * self.cell * normals)] == self.EXTERIOR
+        return out
+
+    def escape_votes(self, points: np.ndarray, normals: np.ndarray, start: float) -> np.ndarray:
+        """Per point, +1 where a ray along ``+normal`` leaves the grid without meeting a sheet (a
+        cell of two or more points) and one along ``-normal`` meets one, -1 for the converse, else 0.
+        Rays start ``start`` cells out, past the point's own sheet, and step half a cell."""
+        hit = np.zeros((2, len(points)), dtype=bool)
+        top = np.array(self.shape) * self.cell
+        for side, sign in enumerate((1.0, -1.0)):
+            for h in np.arange(start, float(np.linalg.norm(self.shape)) + 1.0, 0.5):
+                probe = points + sign * h * self.cell * normals - self.origin
+                inside = np.all((probe >= 0.0) & (probe < top), axis=1)
+                hit[side] |= inside & self.dense[self._cells(probe + self.origin)]
+        return hit[1].astype(np.float64) - hit[0]
 
 
 def _plate_votes(tree: cKDTree, points: np.ndarray, normals: np.ndarray, spacing: float, reach: float) -> np.ndarray:

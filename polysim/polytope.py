@@ -565,22 +565,20 @@ def to_manifold(part: Polytope | trimesh.Trimesh) -> manifold3d.Manifold:
         verts, faces = np.asarray(part.vertices), np.asarray(part.faces)
     else:
         raise PolysimError(f"union: expected a Polytope or trimesh.Trimesh, got {type(part).__name__}")
-    solid = _manifold(verts, faces)
-    if solid.status() != manifold3d.Error.NoError and isinstance(part, trimesh.Trimesh):
-        merged = trimesh.Trimesh(verts, faces, process=True)  # triangle soups: weld vertices first
-        solid = _manifold(np.asarray(merged.vertices), np.asarray(merged.faces))
-    if solid.status() != manifold3d.Error.NoError:
-        raise PolysimError(f"union: a part is not a closed manifold mesh ({solid.status().name})")
-    return solid
+    try:
+        return _manifold(verts, faces)
+    except manifold3d.ManifoldError as exc:
+        raise PolysimError(f"union: a part is not a closed manifold mesh ({exc})") from exc
 
 
 def _manifold(verts: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
-    # fresh writable copies: nanobind refuses read-only arrays (trimesh's cached ones are)
+    """Weld coincident vertices (``Mesh64.merge``: manifold3d 4 refuses triangle soups), then build.
+    Fresh writable copies: nanobind refuses read-only arrays (trimesh's cached ones are)."""
     mesh = manifold3d.Mesh64(
         vert_properties=np.array(verts, dtype=np.float64, order="C"),
         tri_verts=np.array(faces, dtype=np.uint64, order="C"),
     )
-    return manifold3d.Manifold(mesh)
+    return manifold3d.Manifold(mesh.merge())
 
 
 def union_manifold(parts: Sequence[Polytope | trimesh.Trimesh]) -> manifold3d.Manifold:

@@ -24,6 +24,13 @@ ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
 TIMEOUT = 120
 
 
+def _foreground_signals() -> None:
+    """Children get SIGINT's default action, as a terminal's foreground job has: a suite started in
+    the background (``pytest &`` in a script) hands its children SIGINT ignored, and Python then
+    installs no KeyboardInterrupt handler, so a Ctrl-C test would test nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.fixture(scope="module")
 def scan(tmp_path_factory) -> Path:
     """60k points of an L-bracket: a few seconds of work, so there is a 'mid-way' to stop at."""
@@ -37,7 +44,8 @@ def _polysim(*args) -> list[str]:
 
 def _interrupt(command: list[str], sig: int, marker: str = "[structure]") -> tuple[int, str]:
     """Run ``command``, send ``sig`` when ``marker`` appears on its stderr; (exit code, stderr)."""
-    proc = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV,
+                            preexec_fn=_foreground_signals)
     seen = []
     deadline = time.monotonic() + TIMEOUT
     for line in proc.stderr:
@@ -104,7 +112,8 @@ def test_a_write_killed_before_its_rename_keeps_the_old_file(tmp_path, module, s
     target = tmp_path / "model.xml"
     target.write_text("old")
     proc = subprocess.Popen([sys.executable, "-c", WRITER.format(module=module), str(target)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            preexec_fn=_foreground_signals)
     assert proc.stdout.readline().strip() == "written"
     proc.send_signal(sig)
     proc.communicate(timeout=TIMEOUT)

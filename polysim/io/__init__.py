@@ -59,6 +59,8 @@ MAX_MESH_COORDINATE = 1e150
 #: A cloud whose extent across its thinnest principal axis is below this fraction of its largest
 #: extent is flat (or collinear): it bounds no volume. Float32 files of a rotated plane reach ~1e-7.
 FLAT_TOLERANCE = 1e-6
+#: Points closer than this fraction of the cloud's largest extent are one point (duplicates).
+DUPLICATE_TOLERANCE = 1e-7
 
 
 def load(
@@ -199,7 +201,32 @@ def _valid_rows(path: Path | str, raw: RawCloud) -> tuple[np.ndarray, np.ndarray
     if extent == 0.0:
         raise fail(path, f"all {len(points)} points coincide")
     check_solid_extent(path, points)
-    return points, raw.normals, raw.plane_labels
+    keep = first_of_duplicates(points)
+    if keep is None:
+        return points, raw.normals, raw.plane_labels
+    pick = (lambda a: None if a is None else np.asarray(a)[keep])
+    return points[keep], pick(raw.normals), pick(raw.plane_labels)
+
+
+def first_of_duplicates(points: np.ndarray) -> np.ndarray | None:
+    """Indices (in input order) of the points left when each group of points closer than
+    ``DUPLICATE_TOLERANCE`` of the extent keeps only its first; None when there are no duplicates.
+
+    Repeated points (merged scans, exported twice) carry no geometry but halve every spacing
+    estimate and so every threshold derived from it. Sorting voxel cells collapses points that share
+    one (no int overflow at any offset); a pair search within one cell size then catches pairs split
+    by a cell boundary, dropping the later point of each.
+    """
+    from scipy.spatial import cKDTree
+
+    step = DUPLICATE_TOLERANCE * float(np.ptp(points, axis=0).max())
+    cells = np.floor((points - points.min(axis=0)) / step).astype(np.int64)
+    order = np.lexsort(cells.T[::-1])  # stable: the first of equal cells comes first
+    same = np.all(cells[order[1:]] == cells[order[:-1]], axis=1)
+    keep = np.sort(order[np.r_[True, ~same]])
+    pairs = cKDTree(points[keep]).query_pairs(step, output_type="ndarray")
+    keep = np.delete(keep, np.unique(pairs.max(axis=1)))
+    return None if len(keep) == len(points) else keep
 
 
 def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str, k: int) -> tuple[np.ndarray, str]:
