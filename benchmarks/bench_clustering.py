@@ -31,12 +31,12 @@ from sklearn.metrics import adjusted_rand_score
 from threadpoolctl import threadpool_limits
 
 from exporters.files import atomic_write
-from polysim.clustering import ClusterConfig, cluster
+from polysim.stages.clustering import ClusterConfig, cluster
 from polysim.io import load
-from polysim.planes import extract_planes
-from polysim.progress import Progress
-from polysim.shapes import SOLIDS, get_solid, sample_surface
-from polysim.structure import structure
+from polysim.stages.planes import extract_planes
+from polysim.util.progress import Progress
+from polysim.evaluation.shapes import SOLIDS, get_solid, sample_surface
+from polysim.stages.structure import structure
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", ROOT.parent / "shared" / "data"))

@@ -7,7 +7,7 @@ EA beside the exact solver through ``polysim.reconstruct``; Markdown + JSON in b
 Sections:
   true      TRUE surface planes, exact target volume (signed distance to the ground-truth union),
             6000 exact surface samples; whole-object solve. Expected: the true part count, IoU ~1.
-  stages    planes / structure / target volume from the real stages (polysim.planes, .structure,
+  stages    planes / structure / target volume from the real stages (polysim.stages.planes, .structure,
             .volume) on 30k points at 0.3 % noise, 1 % outliers, random rigid transform; exact solve.
   pipeline  polysim.reconstruct with solver="ea" and solver="exact" on the same clouds (the
             issue-5 benchmark cases): parts, IoU, surface distance, time, exact/EA time ratio; and
@@ -31,14 +31,14 @@ sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
 from bench_reconstruct import run_case, synthetic_case  # noqa: E402
-from polysim.candidates import ClusterProblem  # noqa: E402
-from polysim.exact import ExactConfig, solve_cluster, solve_detailed  # noqa: E402
-from polysim.metrics import volume_iou  # noqa: E402
+from polysim.solvers.problem import ClusterProblem  # noqa: E402
+from polysim.solvers.exact import ExactConfig, solve_cluster, solve_detailed  # noqa: E402
+from polysim.evaluation.metrics import volume_iou  # noqa: E402
 from polysim.pipeline import Config, reconstruct  # noqa: E402
-from polysim.planes import extract_planes  # noqa: E402
-from polysim.shapes import SOLIDS, get_solid  # noqa: E402
-from polysim.structure import structure  # noqa: E402
-from polysim.volume import build_target_volume  # noqa: E402
+from polysim.stages.planes import extract_planes  # noqa: E402
+from polysim.evaluation.shapes import SOLIDS, get_solid  # noqa: E402
+from polysim.stages.structure import structure  # noqa: E402
+from polysim.stages.volume import build_target_volume  # noqa: E402
 from test_exact import exact_target_volume, true_problem  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results"

@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from polysim.atomic import atomic_write
-from polysim.cloud import PointCloud
+from polysim.util.atomic import atomic_write
+from polysim.geometry.cloud import PointCloud
 from polysim.io import load
-from polysim.planes import PlaneConfig, extract_planes, match_planes
-from polysim.shapes import SOLIDS, get_solid, sample_surface
-from polysim.structure import structure
+from polysim.stages.planes import PlaneConfig, extract_planes, match_planes
+from polysim.evaluation.shapes import SOLIDS, get_solid, sample_surface
+from polysim.stages.structure import structure
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", ROOT.parent / "shared" / "data"))

@@ -27,12 +27,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from polysim.errors import PolysimError  # noqa: E402
-from polysim.evolve import EvolveConfig  # noqa: E402
-from polysim.metrics import surface_distance, volume_iou  # noqa: E402
+from polysim.solvers.ea import EvolveConfig  # noqa: E402
+from polysim.evaluation.metrics import surface_distance, volume_iou  # noqa: E402
 from polysim.pipeline import Config, reconstruct  # noqa: E402
-from polysim.progress import Progress  # noqa: E402
-from polysim.shapes import SOLIDS, get_solid, random_rigid_transform, sample_surface  # noqa: E402
-from polysim.volume import VolumeConfig  # noqa: E402
+from polysim.util.progress import Progress  # noqa: E402
+from polysim.evaluation.shapes import SOLIDS, get_solid, random_rigid_transform, sample_surface  # noqa: E402
+from polysim.stages.volume import VolumeConfig  # noqa: E402
 
 DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", REPO.parent / "shared" / "data"))
 RESULTS = REPO / "benchmarks" / "results"
@@ -44,7 +44,7 @@ VARIANTS = {
     "paper-los": (Config(evolve=EvolveConfig(scope="cluster"), volume=VolumeConfig(source="cluster", surface="poisson")),
                   "paper: LoS clusters, per-cluster Poisson volume, EA per cluster"),
     "clusters-objvol": (Config(evolve=EvolveConfig(scope="cluster")), "LoS clusters, object volume, EA per cluster"),
-    "exact": (Config(solver="exact"), "exact solver (polysim.exact), scope auto: whole object up to 24 planes"),
+    "exact": (Config(solver="exact"), "exact solver (polysim.solvers.exact), scope auto: whole object up to 24 planes"),
 }
 REAL = [
     # file, expected parts (None = report only), reference mesh for IoU

@@ -11,7 +11,7 @@ reported as ratios to it. Issue 10's target: 1M points complete with peak memory
     /work/venv/bin/python benchmarks/bench_reliability.py                       # 1M and 5M
     /work/venv/bin/python benchmarks/bench_reliability.py --sizes 1000000 --solid house
     /work/venv/bin/python benchmarks/bench_reliability.py --downsample 100000   # downsample first
-                                                       # (polysim.downsample), for a pipeline that does not
+                                                       # (polysim.io.downsample), for a pipeline that does not
 
 Writes ``benchmarks/results/reliability.md`` and ``reliability.json`` (atomically), prints the table.
 """
@@ -39,7 +39,7 @@ def _peak_gb() -> float:
 
 
 def _solid(name: str, seed: int):
-    from polysim.shapes import get_solid, random_rigid_transform
+    from polysim.evaluation.shapes import get_solid, random_rigid_transform
 
     solid = get_solid(name)
     return solid.transformed(random_rigid_transform(seed, size=solid.diagonal))
@@ -47,7 +47,7 @@ def _solid(name: str, seed: int):
 
 def child_generate(solid: str, n: int, seed: int, path: str) -> None:
     """Write the scan as an (n, 6) float64 ``.npy`` (points, outward normals)."""
-    from polysim.shapes import sample_surface
+    from polysim.evaluation.shapes import sample_surface
 
     cloud = sample_surface(_solid(solid, seed), n, noise=NOISE, outliers=OUTLIERS, random_state=seed)
     np.save(path, np.hstack([cloud.points, cloud.normals]))
@@ -56,8 +56,8 @@ def child_generate(solid: str, n: int, seed: int, path: str) -> None:
 def child_run(solid: str, seed: int, path: str, downsample_to: int | None) -> dict:
     """Load the scan, reconstruct, judge; everything this process allocated counts in its peak."""
     import polysim
-    from polysim.cloud import PointCloud
-    from polysim.metrics import volume_iou
+    from polysim.geometry.cloud import PointCloud
+    from polysim.evaluation.metrics import volume_iou
 
     table = np.load(path)
     cloud = PointCloud(table[:, :3], table[:, 3:], name=f"{solid}_{len(table)}")
@@ -66,7 +66,7 @@ def child_run(solid: str, seed: int, path: str, downsample_to: int | None) -> di
     info = None
     t0 = time.perf_counter()
     if downsample_to:
-        from polysim.downsample import downsample
+        from polysim.io.downsample import downsample
 
         cloud, info = downsample(cloud, downsample_to, random_state=seed)
     t_down = time.perf_counter() - t0

@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from polysim.cloud import PointCloud
-from polysim.polytope import Polytope, union_mesh
-from polysim.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
+from polysim.geometry.cloud import PointCloud
+from polysim.geometry.polytope import Polytope, union_mesh
+from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
 
 #: The real files (``../shared/data`` beside the checkout, as in tests/conftest.py; env override).
 DATA_DIR = Path(os.environ.get("POLYSIM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))

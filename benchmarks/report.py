@@ -18,7 +18,7 @@ from statistics import mean, median
 
 import numpy as np
 
-from polysim.atomic import atomic_write
+from polysim.util.atomic import atomic_write
 
 #: Every column of a run record (``results.json`` has all of them on every run; None = not applicable).
 COLUMNS = (

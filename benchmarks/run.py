@@ -90,7 +90,7 @@ def run_file(out: Path, case, method: str) -> Path:
 
 def write_json(path: Path, data) -> None:
     """Atomic JSON write (temp file in the same folder, then ``os.replace``)."""
-    from polysim.atomic import atomic_write
+    from polysim.util.atomic import atomic_write
 
     atomic_write(path, (json.dumps(data, indent=1, sort_keys=True, allow_nan=True) + "\n").encode())
 
@@ -141,7 +141,7 @@ def _rss_mb() -> float:
 
 def _polysim(built, solver: str, seed: int):
     from polysim.pipeline import Config, reconstruct
-    from polysim.progress import Progress
+    from polysim.util.progress import Progress
 
     log = io.StringIO()
     progress = Progress(quiet=False, stream=log)
@@ -185,7 +185,7 @@ def _oracle(built):
 
 
 _PREIMPORT = {
-    "polysim": ("polysim.pipeline", "polysim.planes", "polysim.structure", "polysim.clustering", "polysim.exact"),
+    "polysim": ("polysim.pipeline", "polysim.stages.planes", "polysim.stages.structure", "polysim.stages.clustering", "polysim.solvers.exact"),
     "coacd-poisson": ("coacd", "pymeshlab"), "coacd-exact": ("coacd",), "vhacd": ("pybullet", "pymeshlab"),
     "oracle": (),
 }
@@ -196,8 +196,8 @@ def score(record: dict, parts: list, built) -> None:
     import numpy as np
     import trimesh
 
-    from polysim.metrics import surface_distance, volume_iou
-    from polysim.polytope import union_mesh
+    from polysim.evaluation.metrics import surface_distance, volume_iou
+    from polysim.geometry.polytope import union_mesh
 
     record["parts"] = len(parts)
     if built.case.true_parts is not None:
@@ -213,9 +213,9 @@ def score(record: dict, parts: list, built) -> None:
 
 
 def physics(record: dict, parts: list) -> None:
-    """Convexity report and drop tests (``polysim.check.quick_check``), when that module is there."""
+    """Convexity report and drop tests (``polysim.checks.quick_check``), when that module is there."""
     try:
-        from polysim.check import quick_check
+        from polysim.checks import quick_check
     except ImportError as exc:
         record["extra"]["check"] = f"unavailable: {exc}"
         return

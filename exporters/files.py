@@ -7,7 +7,7 @@ import unicodedata
 from pathlib import Path
 from typing import Iterable
 
-from polysim.atomic import atomic_write
+from polysim.util.atomic import atomic_write
 from polysim.errors import PolysimError
 
 __all__ = ["atomic_write", "check_writable", "display_name", "mesh_bytes", "part_names", "safe_name"]

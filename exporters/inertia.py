@@ -10,7 +10,7 @@ import numpy as np
 import trimesh
 
 from polysim.errors import PolysimError
-from polysim.polytope import manifold_to_trimesh
+from polysim.geometry.polytope import manifold_to_trimesh
 
 
 @dataclass(frozen=True)

@@ -121,7 +121,7 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
 
 def read_polytopes_json(path: Path) -> list[trimesh.Trimesh]:
     """Parts of a ``.polytopes.json`` (schema 1): ``vertices``/``faces`` when present, else the
-    hull rebuilt from ``planes`` with ``polysim.polytope.Polytope``."""
+    hull rebuilt from ``planes`` with ``polysim.geometry.polytope.Polytope``."""
     try:
         doc = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:
@@ -134,7 +134,7 @@ def read_polytopes_json(path: Path) -> list[trimesh.Trimesh]:
             mesh = trimesh.Trimesh(np.asarray(item["vertices"], float), np.asarray(item["faces"], int),
                                    process=True)
         elif item.get("planes"):
-            from polysim.polytope import Polytope  # geometry only; imported when needed
+            from polysim.geometry.polytope import Polytope  # geometry only; imported when needed
 
             mesh = Polytope(np.asarray(item["planes"], dtype=np.float64)).mesh()
         else:

@@ -7,15 +7,15 @@ from __future__ import annotations
 
 from importlib import import_module
 
-from .cloud import PointCloud
-from .errors import PolysimError
+from polysim.geometry.cloud import PointCloud
+from polysim.errors import PolysimError
 
 __version__ = "0.1.0"
 
 # public name -> module that defines it
 _LAZY = {
     "load": "polysim.io",
-    "Polytope": "polysim.polytope",
+    "Polytope": "polysim.geometry.polytope",
     "reconstruct": "polysim.pipeline",
     "Reconstruction": "polysim.pipeline",
     "Config": "polysim.pipeline",

@@ -12,8 +12,8 @@ import signal
 import sys
 from importlib import import_module
 
-from . import __version__
-from .errors import PolysimError
+from polysim import __version__
+from polysim.errors import PolysimError
 
 # Subcommands, in the order --help lists them.
 COMMANDS: list[str] = ["reconstruct", "demo", "export", "check"]

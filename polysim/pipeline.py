@@ -16,16 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_write
-from .candidates import ClusterProblem, PolytopeCandidate
-from .cloud import PointCloud
-from .deadline import Deadline
-from .errors import PolysimError
-from .evolve import EvolveConfig, checked_polytope, evolve_cluster
-from .filter import FilterConfig, filter_candidates
-from .polytope import Polytope
-from .progress import Progress
-from .volume import VolumeConfig, build_target_volume
+from polysim.util.atomic import atomic_write
+from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
+from polysim.geometry.cloud import PointCloud
+from polysim.util.deadline import Deadline
+from polysim.errors import PolysimError
+from polysim.solvers.ea import EvolveConfig, checked_polytope, evolve_cluster
+from polysim.stages.filter import FilterConfig, filter_candidates
+from polysim.geometry.polytope import Polytope
+from polysim.util.progress import Progress
+from polysim.stages.volume import VolumeConfig, build_target_volume
 
 SCHEMA = 1
 SOLVERS = ("ea", "exact")
@@ -33,10 +33,10 @@ SOLVERS = ("ea", "exact")
 # Stage configs owned by other modules: (module, class name). Resolved lazily so that importing the
 # pipeline stays cheap and a stage that is missing fails only when it is used.
 _STAGE_CONFIGS = {
-    "planes": ("polysim.planes", "PlaneConfig"),
-    "structure": ("polysim.structure", "StructureConfig"),
-    "clustering": ("polysim.clustering", "ClusterConfig"),
-    "exact": ("polysim.exact", "ExactConfig"),
+    "planes": ("polysim.stages.planes", "PlaneConfig"),
+    "structure": ("polysim.stages.structure", "StructureConfig"),
+    "clustering": ("polysim.stages.clustering", "ClusterConfig"),
+    "exact": ("polysim.solvers.exact", "ExactConfig"),
 }
 _OWN_CONFIGS = {"volume": VolumeConfig, "evolve": EvolveConfig, "filter": FilterConfig}
 
@@ -56,7 +56,7 @@ class Config:
     Attributes:
         planes, structure, clustering, exact: the configs of those stages' modules.
         volume, evolve, filter: :class:`VolumeConfig`, :class:`EvolveConfig`, :class:`FilterConfig`.
-        solver: "ea" (the paper's evolutionary algorithm) or "exact" (``polysim.exact``). The
+        solver: "ea" (the paper's evolutionary algorithm) or "exact" (``polysim.solvers.exact``). The
             active solver's ``scope`` decides what it is given (see :func:`object_scope`): the whole
             object (one problem with every plane; the clustering stage is skipped) or one problem per
             weakly convex cluster (the paper). ``evolve.scope`` defaults to "object", ``exact.scope``
@@ -72,7 +72,7 @@ class Config:
             ``Reconstruction.info["time_limit_reached"]``. A limited run depends on the machine's
             speed; without a limit results stay byte-identical per seed.
         max_points: clouds with more points are first reduced to at most this many by
-            ``polysim.downsample.downsample`` (voxel centroids, seeded by the run's Generator); the
+            ``polysim.io.downsample.downsample`` (voxel centroids, seeded by the run's Generator); the
             run says so (a progress message, ``Reconstruction.info["downsample"]``). 100 000 keeps
             every stage within seconds and far under 4 GB; at least 1000; None never downsamples.
     """
@@ -212,7 +212,7 @@ class Reconstruction:
         units: the input's units ("input" when unknown).
         diagonal: the input's bounding-box diagonal (the scale of every relative threshold).
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
-            (``polysim.downsample.downsample``'s info: ``downsampled``, ``input_points``,
+            (``polysim.io.downsample.downsample``'s info: ``downsampled``, ``input_points``,
             ``output_points``, ``cell``...).
     """
 
@@ -340,7 +340,7 @@ def solve(problem: ClusterProblem, config: Config, rng: np.random.Generator,
     if config.solver == "ea":
         return evolve_cluster(problem, config.evolve, rng, progress, deadline)
     try:
-        solve_detailed = import_module("polysim.exact").solve_detailed
+        solve_detailed = import_module("polysim.solvers.exact").solve_detailed
     except (ImportError, AttributeError) as exc:
         raise PolysimError(f"solver 'exact' is not available yet ({exc})") from exc
     exact = config.stage("exact")
@@ -437,19 +437,19 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     sampled = {"downsampled": False, "input_points": len(cloud), "output_points": len(cloud)}
     if config.max_points is not None and len(cloud) > config.max_points:
         with progress.stage("downsample"):
-            cloud, sampled = import_module("polysim.downsample").downsample(cloud, config.max_points, rng)
+            cloud, sampled = import_module("polysim.io.downsample").downsample(cloud, config.max_points, rng)
         progress.message(f"downsampled {sampled['input_points']} -> {sampled['output_points']} points "
                          f"(voxel {sampled['cell_fraction']:.2g} of the diagonal; max_points {config.max_points})")
     diagonal = cloud.diagonal
     with progress.stage("planes"):
-        planes = import_module("polysim.planes").extract_planes(cloud, config.stage("planes"), random_state=rng)
+        planes = import_module("polysim.stages.planes").extract_planes(cloud, config.stage("planes"), random_state=rng)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
     with progress.stage("structure"):
-        structured = import_module("polysim.structure").structure(cloud, planes, config.stage("structure"))
+        structured = import_module("polysim.stages.structure").structure(cloud, planes, config.stage("structure"))
         if len(structured) == 0:
             raise PolysimError(f"{cloud.name}: structuring left no points")
-    clustering = import_module("polysim.clustering")
+    clustering = import_module("polysim.stages.clustering")
     if not object_scope(config, len(planes)):
         with progress.stage("clustering"):
             clusters = clustering.cluster(structured, planes.equations, config.stage("clustering"),

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from polysim.clustering.visibility import plane_frame
-from polysim.shapes import TestSolid, get_solid
-from polysim.structure import CORNER, CREASE, PLANAR, StructuredCloud
+from polysim.stages.clustering.visibility import plane_frame
+from polysim.evaluation.shapes import TestSolid, get_solid
+from polysim.stages.structure import CORNER, CREASE, PLANAR, StructuredCloud
 
 
 def _face_planes(mesh, planes: np.ndarray, tol: float) -> np.ndarray:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import stat
 
-from polysim import atomic
-from polysim.atomic import atomic_write
+from polysim.util import atomic
+from polysim.util.atomic import atomic_write
 
 
 def test_written_file_has_umask_permissions_not_private(tmp_path):

@@ -102,7 +102,7 @@ def test_pc93_reference_is_the_h_shape(data_dir):
     points = np.loadtxt(data_dir / "PC93.xyz")
     parts = cases.pc93_reference(data_dir / "PC93_implicit.txt", points)
     assert parts is not None and len(parts) == 3
-    from polysim.polytope import union_mesh
+    from polysim.geometry.polytope import union_mesh
 
     assert union_mesh(parts).volume == pytest.approx(2 * 25 * 25 * 99 + 25 * 25 * 27)
     assert cases.pc93_reference(data_dir / "PC93_implicit.txt", points + [0.0, 0.0, 5.0]) is None

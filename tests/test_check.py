@@ -11,9 +11,9 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from exporters import ExportOptions, export, read_parts
-from polysim.check import QUICK, CheckConfig, check_asset, check_parts, part_report, quick_check
+from polysim.checks import QUICK, CheckConfig, check_asset, check_parts, part_report, quick_check
 from polysim.cli import main
-from polysim.shapes import SOLIDS, get_solid
+from polysim.evaluation.shapes import SOLIDS, get_solid
 
 FAST = CheckConfig(orientations=("flat",), duration=1.5, rest_window=0.5)
 

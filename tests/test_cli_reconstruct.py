@@ -85,7 +85,7 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
 def test_a_failing_physics_check_is_reported_but_keeps_exit_code_zero(tmp_path, capsys, monkeypatch):
     import dataclasses
 
-    import polysim.check as check
+    import polysim.checks as check
 
     strict = dataclasses.replace(check.QUICK, max_vertices=4)  # every box part (8 corners) is over budget
     monkeypatch.setattr(check, "quick_check", lambda parts: check.check_parts(parts, strict))

@@ -9,17 +9,17 @@ from sklearn.metrics import adjusted_rand_score
 from structured_fixtures import structured
 from threadpoolctl import threadpool_limits
 
-from polysim.clustering import ClusterConfig, Clusters, cluster, plane_sets
-from polysim.clustering.los import (absorb_small, clustering_quality, farthest_point_sample,
+from polysim.stages.clustering import ClusterConfig, Clusters, cluster, plane_sets
+from polysim.stages.clustering.los import (absorb_small, clustering_quality, farthest_point_sample,
                                     proportional_resample, spectral_embedding)
-from polysim.clustering.visibility import approximate_surface
-from polysim.clustering.wcseg import cone_directions, oversegment, shape_diameter
+from polysim.stages.clustering.visibility import approximate_surface
+from polysim.stages.clustering.wcseg import cone_directions, oversegment, shape_diameter
 from polysim.errors import PolysimError
-from polysim.planes import extract_planes
-from polysim.polytope import Polytope
-from polysim.progress import Progress
-from polysim.shapes import get_solid, sample_surface
-from polysim.structure import StructuredCloud, structure
+from polysim.stages.planes import extract_planes
+from polysim.geometry.polytope import Polytope
+from polysim.util.progress import Progress
+from polysim.evaluation.shapes import get_solid, sample_surface
+from polysim.stages.structure import StructuredCloud, structure
 
 FAST = dict(n_samples=1000)  # tests run on 1000 samples; the benchmark uses the default 3000
 CONFIGS = {

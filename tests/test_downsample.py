@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from polysim.cloud import PointCloud
-from polysim.downsample import DownsampleConfig, downsample
+from polysim.geometry.cloud import PointCloud
+from polysim.io.downsample import DownsampleConfig, downsample
 from polysim.errors import PolysimError
-from polysim.polytope import Polytope
-from polysim.shapes import TestSolid, get_solid, sample_surface
+from polysim.geometry.polytope import Polytope
+from polysim.evaluation.shapes import TestSolid, get_solid, sample_surface
 
 
 @pytest.fixture(scope="module")

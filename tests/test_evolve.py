@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from polysim.candidates import ClusterProblem, PolytopeCandidate
-from polysim.deadline import Deadline
-from polysim.evolve import ClusterFitness, EvolveConfig, _Operators, evolve_cluster, polish, polytope_of
-from polysim.filter import FilterConfig, filter_candidates
-from polysim.polytope import Polytope
-from polysim.shapes import get_solid, random_rigid_transform, sample_surface
-from polysim.volume import build_target_volume
+from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
+from polysim.util.deadline import Deadline
+from polysim.solvers.ea import ClusterFitness, EvolveConfig, _Operators, evolve_cluster, polish, polytope_of
+from polysim.stages.filter import FilterConfig, filter_candidates
+from polysim.geometry.polytope import Polytope
+from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
+from polysim.stages.volume import build_target_volume
 
 
 def ground_truth_problems(name: str, n: int = 12000, transform: bool = False):
@@ -237,8 +237,8 @@ def test_whole_object_table_finds_its_four_thin_legs():
     import zlib
 
     import polysim
-    from polysim.cloud import PointCloud
-    from polysim.metrics import volume_iou as mesh_iou
+    from polysim.geometry.cloud import PointCloud
+    from polysim.evaluation.metrics import volume_iou as mesh_iou
 
     seed = zlib.crc32(b"table/n0.003/o0.01/30k") & 0x7FFFFFFF  # the benchmark case's seed
     base = get_solid("table")

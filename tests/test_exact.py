@@ -1,4 +1,4 @@
-"""Exact solver (polysim.exact): arrangement, labels, candidates, cover, and whole solves.
+"""Exact solver (polysim.solvers.exact): arrangement, labels, candidates, cover, and whole solves.
 
 Whole solves use the TRUE surface planes and an exact target volume (signed distance to the
 ground-truth union on a grid), so the true part count and IoU ~1 are the expected answers.
@@ -12,17 +12,17 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from polysim.candidates import ClusterProblem
+from polysim.solvers.problem import ClusterProblem
 from polysim.errors import PolysimError
-from polysim.exact import ExactConfig, merge_problems, solve_cluster, solve_detailed
-from polysim.exact import selection as selection_module
-from polysim.exact.candidates import cell_sides
-from polysim.exact.selection import select_cover
-from polysim.metrics import volume_iou
-from polysim.polytope import Polytope
-from polysim.progress import Progress
-from polysim.shapes import SOLIDS, TestSolid, get_solid, sample_surface, sample_triangles
-from polysim.volume import TargetVolume, grid_for, grid_nodes
+from polysim.solvers.exact import ExactConfig, merge_problems, solve_cluster, solve_detailed
+from polysim.solvers.exact import selection as selection_module
+from polysim.solvers.exact.candidates import cell_sides
+from polysim.solvers.exact.selection import select_cover
+from polysim.evaluation.metrics import volume_iou
+from polysim.geometry.polytope import Polytope
+from polysim.util.progress import Progress
+from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, sample_surface, sample_triangles
+from polysim.stages.volume import TargetVolume, grid_for, grid_nodes
 from structured_fixtures import solid_structured
 
 
@@ -250,10 +250,10 @@ def test_tie_break_min_overlap_vs_max_volume(problems):
 def test_planes_and_volume_from_the_real_stages(name):
     from dataclasses import replace
 
-    from polysim.planes import extract_planes
-    from polysim.shapes import random_rigid_transform
-    from polysim.structure import structure
-    from polysim.volume import build_target_volume
+    from polysim.stages.planes import extract_planes
+    from polysim.evaluation.shapes import random_rigid_transform
+    from polysim.stages.structure import structure
+    from polysim.stages.volume import build_target_volume
 
     solid = get_solid(name)
     solid = solid.transformed(random_rigid_transform(1, size=solid.diagonal))
@@ -287,8 +287,8 @@ def test_solver_on_a_box_of_near_parallel_plane_pairs():
 
 def _scan(name: str, transform_seed: int, sample_seed: int, n: int):
     """(solid, cloud) as a scanner gives it: moved solid, noise 0.3 %, outliers 1 %, no plane groups."""
-    from polysim.cloud import PointCloud
-    from polysim.shapes import random_rigid_transform
+    from polysim.geometry.cloud import PointCloud
+    from polysim.evaluation.shapes import random_rigid_transform
 
     solid = get_solid(name)
     solid = solid.transformed(random_rigid_transform(transform_seed, size=solid.diagonal))

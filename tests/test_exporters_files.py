@@ -12,7 +12,7 @@ from lxml import etree
 import exporters.files as files
 from exporters import ExportOptions, export, safe_name
 from polysim.errors import PolysimError
-from polysim.shapes import get_solid
+from polysim.evaluation.shapes import get_solid
 
 
 def _parts():

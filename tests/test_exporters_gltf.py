@@ -16,7 +16,7 @@ from referencing.jsonschema import DRAFT202012
 
 from exporters import ExportOptions, read_parts, union_mass_properties, write_gltf
 from exporters.gltf import read_glb_json
-from polysim.shapes import get_solid
+from polysim.evaluation.shapes import get_solid
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEMAS = Path(__file__).resolve().parent / "schemas"

@@ -9,7 +9,7 @@ import trimesh
 from lxml import etree
 
 from exporters import ExportOptions, union_mass_properties, write_mjcf
-from polysim.shapes import get_solid
+from polysim.evaluation.shapes import get_solid
 
 
 def _cubes() -> list[trimesh.Trimesh]:

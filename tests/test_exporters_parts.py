@@ -11,7 +11,7 @@ import trimesh
 from exporters import read_parts
 from polysim.cli import main
 from polysim.errors import PolysimError
-from polysim.shapes import get_solid
+from polysim.evaluation.shapes import get_solid
 
 
 def test_vhacd_obj_objects_become_parts(data_dir):

@@ -12,7 +12,7 @@ import yourdfpy
 from lxml import etree
 
 from exporters import ExportOptions, union_mass_properties, write_urdf
-from polysim.shapes import get_solid
+from polysim.evaluation.shapes import get_solid
 
 
 def _parts(name="u_channel") -> list[trimesh.Trimesh]:

@@ -13,7 +13,7 @@ import trimesh
 from polysim.errors import PolysimError
 from polysim.io import load, save_ply
 from polysim.io.mesh import orient_components, read_off
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -7,9 +7,9 @@ import pytest
 import trimesh
 
 from polysim.errors import PolysimError
-from polysim.metrics import part_count, surface_distance, volume_iou
-from polysim.polytope import Polytope
-from polysim.shapes import get_solid
+from polysim.evaluation.metrics import part_count, surface_distance, volume_iou
+from polysim.geometry.polytope import Polytope
+from polysim.evaluation.shapes import get_solid
 
 UNIT = Polytope.box([0, 0, 0], [1, 1, 1])
 SHIFTED = Polytope.box([0.25, 0, 0], [1.25, 1, 1])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from polysim.errors import PolysimError
-from polysim.normals import NormalConfig, estimate_normals, mean_spacing, orient_normals, orientation_signs
-from polysim.shapes import get_solid, random_rigid_transform, sample_surface
+from polysim.io.normals import NormalConfig, estimate_normals, mean_spacing, orient_normals, orientation_signs
+from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 CLOSED_SOLIDS = ["box", "l_bracket", "u_channel", "t_shape", "stairs", "two_boxes", "hex_prism", "tilted_l_bracket", "chair"]
 
@@ -99,7 +99,7 @@ def test_big_clouds_are_oriented_on_a_subsample_and_keep_their_sheets(monkeypatc
     sample on its own sheet (thin table top and chair panels: the other sheet is as near), so the
     whole cloud is oriented as well as the subsample is (at 1M points, 200k samples: 99.90-99.95%
     outward on the table, chair and L-bracket against 99.83-99.91% solving all points, 3x faster)."""
-    import polysim.normals as normals_module
+    import polysim.io.normals as normals_module
 
     cloud = sample_surface(get_solid(name), 120_000, noise=0.003, outliers=0.01, random_state=0)
     flip = np.where(np.random.default_rng(1).random(len(cloud)) < 0.5, -1.0, 1.0)

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from polysim.cloud import PointCloud
+from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError
-from polysim.evolve import EvolveConfig
-from polysim.metrics import volume_iou
+from polysim.solvers.ea import EvolveConfig
+from polysim.evaluation.metrics import volume_iou
 from polysim.pipeline import Config, reconstruct
-from polysim.planes import extract_planes
-from polysim.progress import Progress
-from polysim.shapes import get_solid, random_rigid_transform, sample_surface
+from polysim.stages.planes import extract_planes
+from polysim.util.progress import Progress
+from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 
 def scan(name: str, seed: int = 0, n: int = 20000):
@@ -159,9 +159,9 @@ def test_time_limit_returns_the_best_so_far_and_says_so(bracket):
 
 
 def test_a_part_closed_by_the_clipping_box_is_closed_at_the_points_instead():
-    from polysim.candidates import PolytopeCandidate
+    from polysim.solvers.problem import PolytopeCandidate
     from polysim.pipeline import close_open_sides
-    from polysim.polytope import Polytope
+    from polysim.geometry.polytope import Polytope
 
     points_box = np.array([[0.0, 0.0, 0.0], [2.0, 1.0, 1.0]])
     bounds = points_box + np.array([[-0.1], [0.1]])

@@ -7,11 +7,11 @@ import re
 import numpy as np
 import pytest
 
-from polysim.cloud import PointCloud
+from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError
 from polysim.io import load
-from polysim.planes import PlaneConfig, Planes, extract_planes, fit_plane, match_planes
-from polysim.shapes import get_solid, random_rigid_transform, sample_surface
+from polysim.stages.planes import PlaneConfig, Planes, extract_planes, fit_plane, match_planes
+from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 NOISE, OUTLIERS = 0.003, 0.01
 

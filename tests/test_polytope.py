@@ -9,7 +9,7 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
 from polysim.errors import PolysimError
-from polysim.polytope import Polytope, to_manifold, union_manifold, union_mesh
+from polysim.geometry.polytope import Polytope, to_manifold, union_manifold, union_mesh
 
 
 def random_polytope(rng: np.random.Generator, k: int = 20) -> Polytope:

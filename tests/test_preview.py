@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from polysim.preview import mujoco_backend, render_image, render_preview
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.preview import mujoco_backend, render_image, render_preview
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -24,7 +24,7 @@ try:
     mujoco.Renderer(model, 32, 32)
 except Exception:
     pass
-from polysim.preview import mujoco_backend, render_image, render_preview
+from polysim.evaluation.preview import mujoco_backend, render_image, render_preview
 assert mujoco_backend() == "glfw"
 pts = np.random.default_rng(0).random((500, 3))
 for _ in range(2):
@@ -62,7 +62,7 @@ def test_child_and_in_process_renders_agree(tmp_path):
         assert how in ("mujoco-child", "matplotlib")
         return
     assert how == "mujoco" and image.shape == (240, 360, 3) and image.dtype == np.uint8
-    from polysim.preview import _render_child
+    from polysim.evaluation.preview import _render_child
 
     child = _render_child(points, meshes, 120, ((45.0, -30.0), (135.0, -20.0), (-70.0, -60.0)))
     assert child is not None and child.shape == image.shape
@@ -75,7 +75,7 @@ def test_child_and_in_process_renders_agree(tmp_path):
 
 
 def test_matplotlib_fallback_draws_the_same_layout(monkeypatch):
-    import polysim.preview as preview
+    import polysim.evaluation.preview as preview
 
     monkeypatch.setattr(preview, "mujoco_backend", lambda: "none")
     monkeypatch.setattr(preview, "_render_child", lambda *a: None)

@@ -7,9 +7,9 @@ from __future__ import annotations
 import pytest
 import trimesh
 
-from polysim.metrics import volume_iou
+from polysim.evaluation.metrics import volume_iou
 from polysim.pipeline import Config, reconstruct
-from polysim.polytope import Polytope
+from polysim.geometry.polytope import Polytope
 
 
 def closed_bodies(path) -> list[trimesh.Trimesh]:

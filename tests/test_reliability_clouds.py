@@ -18,14 +18,14 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import polysim  # noqa: E402
-from polysim.cloud import PointCloud  # noqa: E402
+from polysim.geometry.cloud import PointCloud  # noqa: E402
 from polysim.errors import PolysimError  # noqa: E402
 from polysim.io import prepare_cloud, save_ply  # noqa: E402
-from polysim.metrics import volume_iou  # noqa: E402
-from polysim.normals import estimate_normals, orient_normals  # noqa: E402
+from polysim.evaluation.metrics import volume_iou  # noqa: E402
+from polysim.io.normals import estimate_normals, orient_normals  # noqa: E402
 from polysim.pipeline import Config  # noqa: E402
-from polysim.polytope import Polytope  # noqa: E402
-from polysim.shapes import TestSolid, get_solid, sample_surface  # noqa: E402
+from polysim.geometry.polytope import Polytope  # noqa: E402
+from polysim.evaluation.shapes import TestSolid, get_solid, sample_surface  # noqa: E402
 
 N = 10_000
 BRACKET = get_solid("l_bracket")

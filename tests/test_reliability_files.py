@@ -37,7 +37,7 @@ from hypothesis import strategies as st
 
 from polysim.errors import PolysimError
 from polysim.io import READERS, load
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 HANG_SECONDS = 10
 PEAK_BYTES = 64 << 20

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from polysim.io import save_ply
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
 TIMEOUT = 120

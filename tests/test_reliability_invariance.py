@@ -16,9 +16,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import polysim  # noqa: E402
-from polysim.cloud import PointCloud  # noqa: E402
-from polysim.metrics import volume_iou  # noqa: E402
-from polysim.shapes import get_solid, random_rigid_transform, sample_surface  # noqa: E402
+from polysim.geometry.cloud import PointCloud  # noqa: E402
+from polysim.evaluation.metrics import volume_iou  # noqa: E402
+from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface  # noqa: E402
 
 N = 10_000
 SOLIDS = ("l_bracket", "house")

@@ -28,7 +28,7 @@ from exporters import ExportOptions, export
 from polysim.cli import main
 from polysim.errors import PolysimError
 from polysim.io import save_ply
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 REPO = Path(__file__).resolve().parents[1]
 VALIDATOR = REPO / ".ci" / "node" / "node_modules" / "gltf-validator"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from polysim.errors import PolysimError
-from polysim.polytope import Polytope, union_manifold
-from polysim.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
+from polysim.geometry.polytope import Polytope, union_manifold
+from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
 
 ALL = sorted(SOLIDS)
 

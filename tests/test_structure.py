@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from polysim.cloud import PointCloud
+from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError
 from polysim.io import load
-from polysim.planes import Planes, extract_planes
-from polysim.shapes import get_solid, sample_surface
-from polysim.structure import CORNER, CREASE, PLANAR, StructureConfig, StructuredCloud, structure
+from polysim.stages.planes import Planes, extract_planes
+from polysim.evaluation.shapes import get_solid, sample_surface
+from polysim.stages.structure import CORNER, CREASE, PLANAR, StructureConfig, StructuredCloud, structure
 
 NOISE, OUTLIERS = 0.003, 0.01
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from structured_fixtures import structured as solid
 
-from polysim.clustering.visibility import (alpha_triangles, approximate_surface, pair_visibility,
+from polysim.stages.clustering.visibility import (alpha_triangles, approximate_surface, pair_visibility,
                                            past_creases, plane_frame, view_points,
                                            visibility_matrix)
-from polysim.shapes import get_solid
-from polysim.structure import CREASE, StructuredCloud
+from polysim.evaluation.shapes import get_solid
+from polysim.stages.structure import CREASE, StructuredCloud
 
 
 def _setup(name: str, transform=None):
@@ -32,7 +32,7 @@ def _nearest(structured, p, transform=None) -> int:
     return int(np.argmin(dist))
 
 
-# L bracket (polysim.shapes): base [0,.8]x[0,.3]x[0,.15], upright [0,.15]x[0,.3]x[0,.6]; the notch
+# L bracket (polysim.evaluation.shapes): base [0,.8]x[0,.3]x[0,.15], upright [0,.15]x[0,.3]x[0,.6]; the notch
 # is x > .15, z > .15.
 L_PAIRS = {
     "across the notch (upright's inner wall vs base's top)": ((0.15, 0.15, 0.4), (0.5, 0.15, 0.15), False),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from polysim.errors import PolysimError
-from polysim.volume import TargetVolume, VolumeConfig, build_target_volume, grid_for, wall_thickness
+from polysim.stages.volume import TargetVolume, VolumeConfig, build_target_volume, grid_for, wall_thickness
 
 BOXES = [(np.array([0.0, 0, 0]), np.array([4.0, 1, 2])), (np.array([0.0, 0, 0]), np.array([1.0, 3, 2]))]
 
@@ -82,8 +82,8 @@ def test_bad_configuration_and_input_raise_polysim_error():
 
 
 def _plate(thickness: float, n: int = 10000):
-    from polysim.polytope import Polytope
-    from polysim.shapes import TestSolid, sample_surface
+    from polysim.geometry.polytope import Polytope
+    from polysim.evaluation.shapes import TestSolid, sample_surface
 
     plate = TestSolid("plate", (Polytope.box([0, 0, 0], [1, 1, thickness]),))
     return sample_surface(plate, n, random_state=0)

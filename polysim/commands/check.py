@@ -25,7 +25,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from polysim.check import QUICK, CheckConfig, check_asset
+    from polysim.checks import QUICK, CheckConfig, check_asset
 
     config = replace(QUICK if args.quick else CheckConfig(), max_vertices=args.max_vertices,
                      density=args.density)

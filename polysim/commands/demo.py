@@ -6,7 +6,7 @@ import argparse
 from importlib import resources
 from pathlib import Path
 
-from .reconstruct import add_arguments, reconstruct_to
+from polysim.commands.reconstruct import add_arguments, reconstruct_to
 
 DEMO_FILE = "l_bracket_scan.ply"
 
@@ -28,8 +28,8 @@ def write_demo_scan(path: str | Path, n_points: int = 20_000, seed: int = 5) -> 
     outliers, as a binary little-endian PLY with float32 x y z nx ny nz."""
     import numpy as np
 
-    from ..atomic import atomic_write
-    from ..shapes import get_solid, random_rigid_transform, sample_surface
+    from polysim.util.atomic import atomic_write
+    from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
     solid = get_solid("l_bracket")
     solid = solid.transformed(random_rigid_transform(seed, size=solid.diagonal))

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from ..errors import PolysimError
+from polysim.errors import PolysimError
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
 
@@ -60,7 +60,7 @@ def _formats(text: str) -> tuple[str, ...]:
 
 
 def build_config(args: argparse.Namespace):
-    from ..pipeline import Config
+    from polysim.pipeline import Config
 
     config = Config.load(args.config) if args.config else Config()
     if args.solver:
@@ -75,8 +75,8 @@ def build_config(args: argparse.Namespace):
 
 def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, name: str | None = None) -> int:
     """Run the pipeline on ``input_path`` and write everything into ``outdir``; print a summary."""
-    from ..pipeline import reconstruct
-    from ..progress import Progress
+    from polysim.pipeline import reconstruct
+    from polysim.util.progress import Progress
 
     formats = _formats(args.formats)
     config = build_config(args)
@@ -105,13 +105,13 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
     result.write_json(json_path, timings=args.timings)
     if not args.no_preview:
         with progress.stage("preview"):
-            from ..preview import render_preview
+            from polysim.evaluation.preview import render_preview
 
             render_preview(preview_path, result.cloud.points, result.meshes())
     report = None
     if not getattr(args, "no_check", False):
         with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
-            from ..check import quick_check
+            from polysim.checks import quick_check
 
             report = quick_check(result.meshes())
         if not args.quiet:
@@ -146,7 +146,7 @@ def planned_assets(outdir: Path, stem: str, formats: tuple[str, ...]) -> list[Pa
 
 def summary(result, input_path, check=None) -> str:
     """Parts, their fit, seconds per stage, and the quick physics check's verdict (``check``, a
-    ``polysim.check.CheckReport``, or None when skipped), in a few lines."""
+    ``polysim.checks.CheckReport``, or None when skipped), in a few lines."""
     scores = [p.score for p in result.polytopes]
     lines = [
         f"{input_path}: {len(result.polytopes)} convex part(s) from {len(result.planes)} planes and "

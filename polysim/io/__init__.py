@@ -7,7 +7,7 @@ formats (finite rows, at least 4 points, a valid normals mode) and the normals p
 
 Normals policy (``normals=``):
     ``"auto"`` (default): file normals are kept if they agree with the outward orientation computed
-    by ``polysim.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
+    by ``polysim.io.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
     confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
     (PolyFit/abspy/CGAL files often store unoriented normals: ``cube.pwn``, ``test_points.vg``).
     Missing (or zero-length) normals are estimated by PCA and oriented.
@@ -29,15 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cloud import PointCloud
-from ..errors import PolysimError
-from ..normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
-from ._common import RawCloud, RawMesh, atomic_write, fail
-from .mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
-from .npy import read_npy, read_npz
-from .ply import read_ply, save_ply
-from .vg import read_bvg, read_vg
-from .xyz import read_xyz
+from polysim.geometry.cloud import PointCloud
+from polysim.errors import PolysimError
+from polysim.io.normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
+from polysim.io._common import RawCloud, RawMesh, atomic_write, fail
+from polysim.io.mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
+from polysim.io.npy import read_npy, read_npz
+from polysim.io.ply import read_ply, save_ply
+from polysim.io.vg import read_bvg, read_vg
+from polysim.io.xyz import read_xyz
 
 __all__ = ["load", "prepare_cloud", "check_solid_extent", "save_ply", "sample_mesh", "atomic_write", "READERS",
            "NORMAL_MODES", "KEEP_AGREEMENT"]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write  # noqa: F401  (re-exported: readers' writers use it)
-from ..errors import PolysimError
+from polysim.util.atomic import atomic_write  # noqa: F401  (re-exported: readers' writers use it)
+from polysim.errors import PolysimError
 
 #: Declared element counts above this are refused outright (a lying header must not make us try).
 MAX_ITEMS = 500_000_000

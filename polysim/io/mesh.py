@@ -18,8 +18,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from ..errors import PolysimError
-from ._common import RawMesh, check_room, fail, parse_count, parse_floats, parse_ints, triangulate_fans
+from polysim.errors import PolysimError
+from polysim.io._common import RawMesh, check_room, fail, parse_count, parse_floats, parse_ints, triangulate_fans
 
 #: Offset of the probe point along a sample's normal in ``buried_mask`` (fraction of the diagonal).
 BURIED_PROBE = 1e-6

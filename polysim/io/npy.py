@@ -14,7 +14,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from ._common import RawCloud, check_room, fail
+from polysim.io._common import RawCloud, check_room, fail
 
 #: Deflate cannot expand data by more than ~1032:1; a member claiming more is lying.
 _MAX_RATIO = 1100

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import RawCloud, RawMesh, atomic_write, check_room, fail, parse_count, parse_floats, parse_ints, triangulate_fans
+from polysim.io._common import RawCloud, RawMesh, atomic_write, check_room, fail, parse_count, parse_floats, parse_ints, triangulate_fans
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import RawCloud, check_room, fail, parse_count, parse_floats, parse_ints
+from polysim.io._common import RawCloud, check_room, fail, parse_count, parse_floats, parse_ints
 
 _PLANE = 0
 _KEYS = (

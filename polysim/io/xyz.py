@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import RawCloud, fail
+from polysim.io._common import RawCloud, fail
 
 #: Six-column rows are normals when this fraction of them has unit length (±10%).
 _UNIT_FRACTION = 0.9

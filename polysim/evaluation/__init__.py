@@ -1,0 +1,1 @@
+"""Judging results, not producing them: the 12 test solids, metrics against a truth, previews."""

@@ -1,0 +1,215 @@
+"""A preview PNG: the input points and the reconstructed parts in distinct colours, several views.
+
+Rendered with MuJoCo's offscreen renderer (EGL, headless) so the parts look as the simulator will
+see them; falls back to matplotlib when no GL context can be made.
+
+The renderer must never take the caller down. MuJoCo picks its GL backend once, when it is first
+imported (``MUJOCO_GL``); a process that imported it with GLFW and no display can create no
+context, and a second attempt there aborts the whole process ("Fatal Python error: Aborted"). So
+the preview renders in this process only when MuJoCo's backend is (or will be) EGL; otherwise, or
+after an EGL failure here, it renders in a child process with ``MUJOCO_GL=egl``, and a failed child
+costs only the matplotlib fallback.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+#: (azimuth, elevation) in degrees of the panels.
+VIEWS = ((45.0, -30.0), (135.0, -20.0), (-70.0, -60.0))
+#: Part colours (tab10-like), cycled.
+PALETTE = np.array([
+    [0.12, 0.47, 0.71], [1.00, 0.50, 0.05], [0.17, 0.63, 0.17], [0.84, 0.15, 0.16], [0.58, 0.40, 0.74],
+    [0.55, 0.34, 0.29], [0.89, 0.47, 0.76], [0.74, 0.74, 0.13], [0.09, 0.75, 0.81], [0.50, 0.50, 0.50],
+])
+MAX_POINTS = 2500
+
+
+def _subsample(points: np.ndarray, count: int) -> np.ndarray:
+    step = max(1, int(np.ceil(len(points) / count)))
+    return points[::step]
+
+
+def _octahedra(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """One small octahedron per point, as a single mesh (vertices, faces): points drawn in one geom."""
+    corners = np.vstack([np.eye(3), -np.eye(3)]) * radius
+    tris = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2], [4, 0, 2], [1, 0, 5], [3, 1, 5], [4, 3, 5], [0, 4, 5]])
+    verts = (points[:, None, :] + corners[None]).reshape(-1, 3)
+    faces = (tris[None] + 6 * np.arange(len(points))[:, None, None]).reshape(-1, 3)
+    return verts, faces
+
+
+def _mesh_xml(name: str, vertices: np.ndarray, faces: np.ndarray) -> str:
+    v = " ".join(f"{x:.7g}" for x in np.asarray(vertices).ravel())
+    f = " ".join(str(int(x)) for x in np.asarray(faces).ravel())
+    return f'<mesh name="{name}" vertex="{v}" face="{f}"/>'
+
+
+def _mjcf(points: np.ndarray, meshes: Sequence, size: int, diag: float) -> str:
+    """Scene: group 1 = points (large), group 2 = parts, group 3 = points (small, faint)."""
+    assets, geoms = [], []
+    for i, m in enumerate(meshes):
+        assets.append(_mesh_xml(f"part{i}", m.vertices, m.faces))
+        r, g, b = PALETTE[i % len(PALETTE)]
+        geoms.append(f'<geom type="mesh" mesh="part{i}" group="2" rgba="{r} {g} {b} 1"/>')
+    for name, radius, group, rgba in (("big", 0.005, 1, "0.15 0.15 0.15 1"), ("small", 0.0025, 3, "0.1 0.1 0.1 0.6")):
+        assets.append(_mesh_xml(f"points_{name}", *_octahedra(points, radius * diag)))
+        geoms.append(f'<geom type="mesh" mesh="points_{name}" group="{group}" rgba="{rgba}"/>')
+    return (
+        '<mujoco><compiler boundmass="1e-6" boundinertia="1e-9"/>'
+        '<visual><global offwidth="{s}" offheight="{s}"/><quality shadowsize="0"/>'
+        '<headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6" specular="0.1 0.1 0.1"/></visual>'
+        '<asset><texture type="skybox" builtin="flat" rgb1="1 1 1" rgb2="1 1 1" width="8" height="8"/>'
+        "{a}</asset><worldbody>{g}</worldbody></mujoco>"
+    ).format(s=size, a="".join(assets), g="".join(geoms))
+
+
+def mujoco_backend() -> str:
+    """MuJoCo's GL backend in this process: the one it was imported with ("egl", "glfw", "osmesa"
+    ...), or, before its import, the one ``MUJOCO_GL`` will select (EGL when unset: we set it)."""
+    module = sys.modules.get("mujoco")
+    if module is None:
+        return os.environ.get("MUJOCO_GL", "egl").strip().lower() or "glfw"
+    context = getattr(module, "GLContext", None)
+    return getattr(context, "__module__", "mujoco.none").rsplit(".", 1)[-1]
+
+
+#: Set when an in-process EGL render failed: MuJoCo is not asked for a second context here.
+_IN_PROCESS_FAILED: list[bool] = []
+#: Seconds a child renderer may take.
+CHILD_TIMEOUT = 120.0
+
+
+def _render_mujoco(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+    model = mujoco.MjModel.from_xml_string(_mjcf(_subsample(points, MAX_POINTS), meshes, size, diag))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    renderer = mujoco.Renderer(model, size, size)
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = centre
+    cam.distance = 1.25 * diag
+    option = mujoco.MjvOption()
+    rows = []
+    for groups in ((1,), (2, 3)):
+        option.geomgroup[:] = [1 if g in groups else 0 for g in range(len(option.geomgroup))]
+        panels = []
+        for az, el in views:
+            cam.azimuth, cam.elevation = az, el
+            renderer.update_scene(data, camera=cam, scene_option=option)
+            panels.append(renderer.render().copy())
+        rows.append(np.concatenate(panels, axis=1))
+    renderer.close()
+    return np.concatenate(rows, axis=0)
+
+
+def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    pts = _subsample(points, MAX_POINTS)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    fig = plt.figure(figsize=(3 * len(views), 6), dpi=size / 3)
+    for row in range(2):
+        for j, (az, el) in enumerate(views):
+            ax = fig.add_subplot(2, len(views), row * len(views) + j + 1, projection="3d")
+            ax.scatter(*pts.T, s=0.5, c="k", alpha=1.0 if row == 0 else 0.3)
+            if row == 1:
+                for i, m in enumerate(meshes):
+                    tri = np.asarray(m.vertices)[np.asarray(m.faces)]
+                    ax.add_collection3d(Poly3DCollection(tri, facecolor=PALETTE[i % len(PALETTE)], alpha=0.8))
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_zlim(lo[2], hi[2])
+            ax.set_box_aspect(hi - lo + 1e-12)
+            ax.view_init(elev=-el, azim=az)
+            ax.set_axis_off()
+    fig.tight_layout()
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return img
+
+
+def _render_child(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray | None:
+    """:func:`_render_mujoco` in a child process with ``MUJOCO_GL=egl``; None when it fails."""
+    with tempfile.TemporaryDirectory(prefix="polysim-preview-") as tmp:
+        src, out = Path(tmp) / "scene.npz", Path(tmp) / "image.npy"
+        arrays = {"points": points, "size": np.array(size), "views": np.asarray(views, dtype=np.float64)}
+        for i, m in enumerate(meshes):
+            arrays[f"mesh_v{i}"], arrays[f"mesh_f{i}"] = np.asarray(m.vertices), np.asarray(m.faces)
+        np.savez(src, **arrays)
+        root = str(Path(__file__).resolve().parents[1])  # this checkout's polysim, whatever is installed
+        env = {**os.environ, "MUJOCO_GL": "egl",
+               "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+        try:
+            run = subprocess.run([sys.executable, "-m", "polysim.evaluation.preview", str(src), str(out)], env=env,
+                                 capture_output=True, timeout=CHILD_TIMEOUT)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        if run.returncode != 0 or not out.is_file():
+            return None
+        return np.load(out, allow_pickle=False)
+
+
+def render_image(points: np.ndarray, meshes: Sequence, size: int = 360, views=VIEWS) -> tuple[np.ndarray, str]:
+    """The preview image (h, w, 3) uint8 and how it was drawn: "mujoco" (here), "mujoco-child" (in
+    a child process, see the module docstring) or "matplotlib" (no GL context could be made)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if mujoco_backend() == "egl" and not _IN_PROCESS_FAILED:
+        try:
+            return _render_mujoco(pts, meshes, size, views), "mujoco"
+        except Exception:  # no EGL device or driver: never try a second context in this process
+            _IN_PROCESS_FAILED.append(True)
+    image = _render_child(pts, meshes, size, views)
+    if image is not None:
+        return image, "mujoco-child"
+    return _render_matplotlib(pts, meshes, size, views), "matplotlib"
+
+
+def render_preview(path: str | os.PathLike, points: np.ndarray, meshes: Sequence, size: int = 360,
+                   views=VIEWS) -> Path:
+    """Write a PNG: top row the input points, bottom row the parts (one colour each) over faint
+    points, one column per view. Written atomically; returns the path."""
+    from polysim.util.atomic import atomic_write
+
+    image, _ = render_image(points, meshes, size, views)
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    plt.imsave(buf, image, format="png")
+    return atomic_write(Path(path), buf.getvalue())
+
+
+def _child_main(src: str, out: str) -> None:
+    """Entry of the child renderer: scene arrays in ``src`` (.npz), the image to ``out`` (.npy)."""
+    import trimesh
+
+    data = np.load(src, allow_pickle=False)
+    count = sum(1 for k in data.files if k.startswith("mesh_v"))
+    meshes = [trimesh.Trimesh(data[f"mesh_v{i}"], data[f"mesh_f{i}"], process=False) for i in range(count)]
+    views = [tuple(v) for v in data["views"]]
+    np.save(out, _render_mujoco(data["points"], meshes, int(data["size"]), views), allow_pickle=False)
+
+
+if __name__ == "__main__":
+    _child_main(sys.argv[1], sys.argv[2])

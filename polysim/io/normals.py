@@ -1,0 +1,378 @@
+"""Normal estimation (PCA on k nearest neighbours) and consistent outward orientation.
+
+Orientation works in three steps, because the classic propagation over a Riemannian graph (Hoppe et
+al.) flips whole faces when it crosses a sharp crease, where neighbouring normals are perpendicular
+and the sign of their dot product is noise:
+
+1. **Patches.** k-NN edges join two points only when their normals are nearly parallel, each lies
+   near the other's tangent plane (so the two sides of a thin plate stay apart) and both have
+   normals that agree with their neighbourhood (PCA blends at creases and plate rims are left out). Signs are propagated
+   over a minimum spanning tree of that graph (weights ``1 - |n_i·n_j|``), which is reliable because
+   no edge crosses a crease. Each connected patch is then consistent up to one global sign.
+2. **Outside test per patch.** The points are splatted into a voxel grid, the empty space connected to
+   the grid border is the exterior (flood fill), and the rest of the empty space is the interior. Each
+   point votes for the side of its normal that reaches the exterior (probing at two distances); a
+   patch of at least ``min_patch`` points takes the sign of its votes.
+3. **Small and undecided patches**, in this order: agree with the decided normals around them
+   (normals blended across a crease are positive mixes of the faces' outward normals; repeated ring
+   by ring), else their own votes, else look along the normal for the opposite sheet of a thin
+   plate, else point away from the cloud's centroid.
+
+Every length is relative to the mean point spacing, so scaling or moving the cloud changes nothing.
+Closed internal cavities (a hollow ball) are out of scope: their surfaces would be turned outward of
+the void's complement. Known weak spots: plates thinner than ~4 point spacings and acute wedges
+(roof eaves), where PCA normals blend both sides (measured in ``tests/test_normals.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
+from scipy.spatial import cKDTree
+
+from polysim.errors import PolysimError
+
+
+@dataclass(frozen=True)
+class NormalConfig:
+    """Parameters of normal estimation and orientation.
+
+    Attributes:
+        k: neighbours per point for PCA and for the patch graph (count).
+        patch_angle: largest angle between the normals of two points joined in one patch (degrees).
+        tangent_angle: largest elevation of a neighbour above a point's tangent plane for the two to
+            be joined (degrees); keeps the two sides of thin plates in different patches.
+        reliable_angle: a point joins a patch only if the mean angle between its normal line and its
+            neighbours' is below this (degrees); PCA normals near creases and thin edges are blends.
+        cell_spacings: voxel cell edge of the outside test, in mean point spacings.
+        probe_cells: distances at which each point probes the grid along ± its normal (cells).
+        min_patch: patches with fewer points (count) take their sign from the decided patches
+            around them rather than from their own, noisier, outside votes.
+        consensus_rounds: passes of that neighbour consensus (count); each pass decides one more
+            ring of small patches next to decided ones.
+        max_cells: upper bound on the voxel grid size (cells); larger clouds get coarser cells.
+        cells_per_point: the grid also stays under this many cells per point (but at least 2^18
+            cells), so a small cloud with a far outlier costs milliseconds and a few MB, not a
+            max_cells grid (count).
+        chunk: points per batch in the k-NN and PCA passes (bounds memory to ~chunk·k·100 bytes).
+    """
+
+    k: int = 16
+    patch_angle: float = 30.0
+    tangent_angle: float = 30.0
+    reliable_angle: float = 15.0
+    cell_spacings: float = 4.0
+    probe_cells: tuple[float, ...] = (2.5, 4.5)
+    min_patch: int = 10
+    consensus_rounds: int = 8
+    max_cells: int = 1 << 23
+    cells_per_point: int = 256
+    chunk: int = 1 << 16
+
+
+def _check_points(points: np.ndarray, k: int) -> tuple[np.ndarray, float]:
+    """(points moved to the bbox centre and divided by the bbox size, that size).
+
+    Working in a unit frame keeps squared distances and covariances finite for any input scale or
+    offset (1e-3 or 1e300 units, 1e6 offsets) and makes every decision scale invariant.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise PolysimError(f"normals: points must be an (n, 3) array, got shape {pts.shape}")
+    if len(pts) < 4:
+        raise PolysimError(f"normals: need at least 4 points, got {len(pts)}")
+    if k < 3:
+        raise PolysimError(f"normals: k must be at least 3, got {k}")
+    if not np.all(np.isfinite(pts)):
+        raise PolysimError("normals: points contain NaN or infinite coordinates")
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    size = float(np.max(0.5 * hi - 0.5 * lo))  # halves first: no overflow near the float64 limit
+    if not size > 0.0:
+        raise PolysimError("normals: all points coincide")
+    return (pts - (0.5 * lo + 0.5 * hi)) / size, size
+
+
+def knn(points: np.ndarray, k: int, chunk: int = 1 << 16, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Distances (n, k) float64 and indices (n, k) int64 of each point's k nearest points (itself first)."""
+    tree = cKDTree(points) if tree is None else tree
+    k = min(k, len(points))
+    dist = np.empty((len(points), k))
+    index = np.empty((len(points), k), dtype=np.int64)
+    for start in range(0, len(points), chunk):
+        d, i = tree.query(points[start : start + chunk], k=k)
+        dist[start : start + chunk] = d.reshape(-1, k)
+        index[start : start + chunk] = i.reshape(-1, k)
+    return dist, index
+
+
+def _spread_signs(points: np.ndarray, normals: np.ndarray, sample: np.ndarray, sample_signs: np.ndarray,
+                  sample_confident: np.ndarray, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """Signs and confidence of every point from those of the points ``sample`` (indices; they keep
+    theirs). Each other point looks at its nearest samples with a normal line within 30° of its own
+    (not the other face at a crease, whose normal is perpendicular), and the one whose tangent plane
+    passes closest to it decides (on a thin plate the nearest sample may lie on the other sheet; one
+    on its own sheet has ~0 offset).
+
+    8 neighbours, then 32 for the points whose best offset is over 4x the median (no sample of their
+    own sheet among the 8): on a 1M-point table with 200k samples, 8 / 32 for all left 1831 / 547
+    wrong signs (the samples alone: 113 of 200k, the rate of 32); 32 for all cost 3x the time.
+    """
+    at, oriented = points[sample], normals[sample] * sample_signs[:, None]
+    tree = cKDTree(at)
+    signs = np.empty(len(points))
+    sure = np.empty(len(points), dtype=bool)
+    offset = np.zeros(len(points))
+
+    def decide(rows: np.ndarray, k: int) -> None:
+        for start in range(0, len(rows), chunk):
+            r = rows[start : start + chunk]
+            p, n = points[r], normals[r]
+            _, idx = tree.query(p, k=min(k, len(at)))
+            idx = idx.reshape(len(p), -1)
+            off = np.abs(np.einsum("ikj,ikj->ik", oriented[idx], p[:, None, :] - at[idx]))
+            aligned = np.abs(np.einsum("ij,ikj->ik", n, oriented[idx])) >= np.cos(np.radians(30.0))
+            off = np.where(aligned, off, np.inf)
+            pick = np.where(aligned.any(axis=1), np.argmin(off, axis=1), 0)  # none aligned: the nearest
+            best = idx[np.arange(len(p)), pick]
+            signs[r] = np.where(np.einsum("ij,ij->i", n, oriented[best]) < 0.0, -1.0, 1.0)
+            sure[r] = sample_confident[best]
+            offset[r] = off[np.arange(len(p)), pick]
+
+    rest = np.ones(len(points), dtype=bool)
+    rest[sample] = False
+    signs[sample], sure[sample] = sample_signs, sample_confident
+    decide(np.flatnonzero(rest), 8)
+    finite = rest & np.isfinite(offset)
+    limit = 4.0 * float(np.median(offset[finite])) if finite.any() else np.inf
+    decide(np.flatnonzero(rest & ~(offset <= limit)), 32)
+    return signs, sure
+
+
+def mean_spacing(points: np.ndarray, k: int = 8) -> float:
+    """Mean distance from a point to its nearest distinct neighbour (length units of ``points``).
+
+    Exact duplicates are skipped so that a doubled cloud has the same spacing as the original.
+    """
+    pts, size = _check_points(points, 3)
+    dist, _ = knn(pts, min(k, len(pts)))
+    return _spacing_from(dist) * size
+
+
+def estimate_normals(points: np.ndarray, k: int = 16, chunk: int = 1 << 16) -> np.ndarray:
+    """Unit normals (n, 3) from PCA of each point's k nearest neighbours; signs are arbitrary.
+
+    The eigenvector of the smallest eigenvalue of the neighbourhood covariance, computed in batches
+    of ``chunk`` points (batched covariance + ``np.linalg.eigh``) so memory stays bounded for 1M+ points.
+    Signs are made deterministic (largest component positive); use ``orient_normals`` for outward.
+    """
+    pts, _ = _check_points(points, k)
+    tree = cKDTree(pts)
+    out = np.empty_like(pts)
+    for start in range(0, len(pts), chunk):
+        _, idx = tree.query(pts[start : start + chunk], k=min(k, len(pts)))
+        nbr = pts[idx]
+        nbr -= nbr.mean(axis=1, keepdims=True)
+        cov = np.einsum("nki,nkj->nij", nbr, nbr)
+        _, vectors = np.linalg.eigh(cov)
+        out[start : start + chunk] = vectors[:, :, 0]
+    biggest = np.take_along_axis(out, np.argmax(np.abs(out), axis=1)[:, None], axis=1)
+    return out * np.where(biggest < 0, -1.0, 1.0)
+
+
+def orient_normals(points: np.ndarray, normals: np.ndarray, k: int = 16, config: NormalConfig | None = None) -> np.ndarray:
+    """The same normal lines, each sign chosen to point out of the solid (see the module docstring)."""
+    signs, _ = orientation_signs(points, normals, config or NormalConfig(k=k))
+    return unit_vectors(normals) * signs[:, None]
+
+
+#: Clouds above this many points are oriented on an evenly strided subsample of this size and each
+#: other point takes the sign of a sample on its own sheet (``_spread_signs``). 1M points took 24 s
+#: (k-NN 9 s, patches 8 s, plate votes 5 s), now 7-8 s, with 99.95% / 99.90% / 99.91% outward on the
+#: table / chair / L-bracket against 99.88 / 99.83 / 99.91% solving all points.
+MAX_ORIENT_POINTS = 200_000
+
+
+def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(signs (n,) of ±1 to multiply ``normals`` by, confident (n,) bool).
+
+    ``confident`` marks points whose patch was decided by the voxel outside test (not by a fallback);
+    ``polysim.io.load`` compares file normals with these only.
+    """
+    pts, _ = _check_points(points, config.k)
+    nrm = unit_vectors(np.asarray(normals, dtype=np.float64))
+    if nrm.shape != pts.shape:
+        raise PolysimError(f"normals: shape {nrm.shape} does not match points {pts.shape}")
+    if len(pts) > MAX_ORIENT_POINTS:
+        sample = np.arange(0, len(pts), -(-len(pts) // MAX_ORIENT_POINTS))
+        signs, confident = orientation_signs(pts[sample], nrm[sample], config)
+        return _spread_signs(pts, nrm, sample, signs, confident, config.chunk)
+    tree = cKDTree(pts)
+    dist, index = knn(pts, config.k + 1, config.chunk, tree)
+    spacing = _spacing_from(dist)
+    label, relative = _patches(pts, nrm, dist, index, config)
+    oriented = nrm * relative[:, None]
+    grid = _VoxelGrid(pts, spacing, config)
+    votes = grid.outside_votes(pts, oriented, config.probe_cells)
+    n_patches = int(label.max()) + 1
+    size = np.bincount(label, minlength=n_patches)
+    total = np.bincount(label, votes, minlength=n_patches)
+    patch_sign = np.where(size >= config.min_patch, np.sign(total), 0.0)
+    confident = patch_sign[label] != 0
+
+    def settle(evidence_of) -> None:
+        """Give undecided patches the sign of the summed evidence of their points (where nonzero)."""
+        undecided = patch_sign == 0
+        if undecided.any():
+            todo = np.flatnonzero(undecided[label])
+            summed = np.bincount(label[todo], evidence_of(todo), minlength=n_patches)
+            patch_sign[undecided] = np.sign(summed)[undecided]
+
+    def consensus(todo: np.ndarray) -> np.ndarray:
+        # Normals blended across a crease are positive mixes of the faces' outward normals, so a
+        # small patch agrees with the decided normals around it.
+        nbr = index[todo, 1:]
+        decided = patch_sign[label[nbr]]
+        final = oriented[nbr] * decided[:, :, None]
+        return np.einsum("ij,ikj->i", oriented[todo], final)
+
+    for _ in range(config.consensus_rounds):  # ring by ring into strips of small patches
+        before = int(np.count_nonzero(patch_sign))
+        settle(consensus)
+        if np.count_nonzero(patch_sign) == before:
+            break
+    settle(lambda todo: votes[todo])
+    settle(lambda todo: _plate_votes(tree, pts[todo], oriented[todo], spacing, config.probe_cells[-1] * grid.cell))
+    settle(lambda todo: np.einsum("ij,ij->i", oriented[todo], pts[todo] - pts.mean(axis=0)))
+    patch_sign[patch_sign == 0] = 1.0
+    signs = relative * patch_sign[label]
+    # Plates thinner than the grid cells read as exterior on both sides (a zero vote, so their patches
+    # are not confident), and their two sheets can chain into one patch: there each point looks
+    # along its normal for the other sheet.
+    blind = np.flatnonzero((votes == 0.0) & ~confident)
+    if len(blind):
+        plate = _plate_votes(tree, pts[blind], nrm[blind] * signs[blind, None], spacing,
+                             config.probe_cells[-1] * grid.cell)
+        signs[blind] *= np.where(plate < 0, -1.0, 1.0)
+    return signs, confident
+
+
+def unit_vectors(vectors: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit length (zero rows stay zero), without overflow for huge components."""
+    v = np.asarray(vectors, dtype=np.float64)
+    biggest = np.max(np.abs(v), axis=1, keepdims=True)
+    scaled = v / np.where(biggest > 0, biggest, 1.0)
+    length = np.linalg.norm(scaled, axis=1, keepdims=True)
+    return scaled / np.where(length > 0, length, 1.0)
+
+
+def _spacing_from(dist: np.ndarray) -> float:
+    """Mean nearest-distinct-neighbour distance from a k-NN distance table (self in column 0)."""
+    positive = dist[:, 1:] > 0.0
+    rows = positive.any(axis=1)
+    if not rows.any():
+        raise PolysimError("normals: all points coincide")
+    first = dist[:, 1:][rows, np.argmax(positive[rows], axis=1)]
+    return float(first.mean())
+
+
+def _patches(points: np.ndarray, normals: np.ndarray, dist: np.ndarray, index: np.ndarray, config: NormalConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Patch label (n,) and relative sign (n,) of ±1 making normals consistent inside each patch."""
+    n = len(points)
+    i = np.repeat(np.arange(n), index.shape[1] - 1)
+    j = index[:, 1:].reshape(-1)
+    d = dist[:, 1:].reshape(-1)
+    dot = np.einsum("ij,ij->i", normals[i], normals[j])
+    offset = points[j] - points[i]
+    elevation = np.maximum(np.abs(np.einsum("ij,ij->i", normals[i], offset)), np.abs(np.einsum("ij,ij->i", normals[j], offset)))
+    cos_patch = np.cos(np.radians(config.patch_angle))
+    # A point whose neighbours' normals scatter (near creases, at the rim of a thin plate) has an
+    # unreliable PCA normal; joining through it can chain one face to the far side of a plate.
+    agreement = np.abs(dot).reshape(n, -1).mean(axis=1)
+    reliable = agreement >= np.cos(np.radians(config.reliable_angle))
+    keep = (np.abs(dot) >= cos_patch) & (elevation <= np.sin(np.radians(config.tangent_angle)) * d)
+    keep &= reliable[i] & reliable[j]
+    i, j, dot = i[keep], j[keep], dot[keep]
+    graph = coo_matrix((1.0 - np.abs(dot) + 1e-6, (i, j)), shape=(n, n)).tocsr()
+    graph = graph.maximum(graph.T)
+    tree = minimum_spanning_tree(graph).tocoo()
+    n_patches, label = connected_components(tree, directed=False)
+    # Sign parity along the tree by one Dijkstra from a virtual root joined to each patch: weight 2
+    # for agreeing edges and 1 for flipping ones, so the path length is odd iff the sign flips.
+    agree = np.einsum("ij,ij->i", normals[tree.row], normals[tree.col]) >= 0
+    first = np.unique(label, return_index=True)[1]
+    rows = np.concatenate([tree.row, np.full(n_patches, n)])
+    cols = np.concatenate([tree.col, first])
+    weight = np.concatenate([np.where(agree, 2.0, 1.0), np.full(n_patches, 2.0)])
+    rooted = coo_matrix((weight, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+    length = dijkstra(rooted, directed=False, indices=n)[:n]
+    relative = np.where(np.round(length).astype(np.int64) % 2 == 1, -1.0, 1.0)
+    return label, relative
+
+
+class _VoxelGrid:
+    """Occupancy of the splatted points, with the exterior found by flood fill from the border."""
+
+    EXTERIOR, OCCUPIED, INTERIOR = 1.0, 0.0, -1.0
+
+    def __init__(self, points: np.ndarray, spacing: float, config: NormalConfig):
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        cell = config.cell_spacings * spacing
+        pad = int(np.ceil(max(config.probe_cells))) + 3
+        extent = hi - lo
+        # The longest axis alone must fit, then coarsen until the whole grid does: a cloud with a
+        # far outlier (1e308 beside a dense cluster) is anisotropic, so one cube-root step is not enough.
+        budget = min(config.max_cells, max(1 << 18, config.cells_per_point * len(points)))
+        cell = max(cell, float(extent.max()) / budget)
+        while (cells := np.prod(np.ceil(extent / cell) + 2 * pad + 1)) > budget:
+            cell *= max(1.1, (cells / budget) ** (1.0 / 3.0))
+        self.cell = cell
+        self.origin = lo - pad * cell
+        self.shape = tuple(int(s) for s in np.ceil(extent / cell).astype(np.int64) + 2 * pad + 1)
+        marked = np.zeros(self.shape, dtype=bool)
+        marked[self._cells(points)] = True
+        occupied = ndimage.binary_dilation(marked, structure=np.ones((3, 3, 3), dtype=bool))
+        empty_label, _ = ndimage.label(~occupied)
+        faces = [empty_label[[0, -1]], empty_label[:, [0, -1]], empty_label[:, :, [0, -1]]]
+        border = np.unique(np.concatenate([f.ravel() for f in faces]))
+        exterior = np.isin(empty_label, border[border > 0])
+        state = np.full(self.shape, self.INTERIOR, dtype=np.float32)
+        state[occupied] = self.OCCUPIED
+        state[exterior] = self.EXTERIOR
+        self.state = state
+
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Grid index tuple of each point (clamped to the grid)."""
+        index = np.floor((points - self.origin) / self.cell).astype(np.int64)
+        index = np.clip(index, 0, np.array(self.shape) - 1)
+        return index[:, 0], index[:, 1], index[:, 2]
+
+    def outside_votes(self, points: np.ndarray, normals: np.ndarray, probes: tuple[float, ...]) -> np.ndarray:
+        """Per point, how strongly ``+normal`` leads outside rather than ``-normal`` (in [-1, 1])."""
+        votes = np.zeros(len(points))
+        for h in probes:
+            ahead = self.state[self._cells(points + h * self.cell * normals)]
+            behind = self.state[self._cells(points - h * self.cell * normals)]
+            votes += 0.5 * (ahead.astype(np.float64) - behind) / len(probes)
+        return votes
+
+
+def _plate_votes(tree: cKDTree, points: np.ndarray, normals: np.ndarray, spacing: float, reach: float) -> np.ndarray:
+    """+1 where another sheet lies behind the point within ``reach`` and none ahead (a thin plate).
+
+    Probe locations step along ± the normal half a spacing at a time from half a spacing (a plate
+    1.5 spacings thick is missed by probes a whole spacing apart); a probe hits a sheet when some
+    point is within 0.8 of the probe distance (and 1.5 spacings) of it, which the point's own flat
+    sheet, a full probe distance away, never satisfies.
+    """
+    hit_ahead = np.zeros(len(points), dtype=bool)
+    hit_behind = np.zeros(len(points), dtype=bool)
+    steps = int(np.clip(np.ceil(2.0 * reach / spacing), 4, 48))  # bounded work when the grid is coarse
+    for t in np.linspace(0.5 * spacing, max(reach, 2.0 * spacing), steps):
+        radius = min(0.8 * t, 1.5 * spacing)
+        hit_ahead |= np.isfinite(tree.query(points + t * normals, k=1, distance_upper_bound=radius)[0])
+        hit_behind |= np.isfinite(tree.query(points - t * normals, k=1, distance_upper_bound=radius)[0])
+    return hit_behind.astype(np.float64) - hit_ahead

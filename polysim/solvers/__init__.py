@@ -1,0 +1,1 @@
+"""Polytope solvers: a ``ClusterProblem`` in, ``PolytopeCandidate``s out (``polysim.solvers.problem``)."""

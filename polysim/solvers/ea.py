@@ -1,0 +1,574 @@
+"""Polytope generation by an evolutionary algorithm (paper §3.4.2), one cluster at a time.
+
+An individual ``I`` is a short sequence of polytopes; a polytope is a set of oriented cluster planes
+(plane id, sign), its solid being the intersection of their inner half-spaces clipped to the problem
+bounds. Orientation: the paper flips planes so that "the cluster" lies inside (the authors use the
+cluster's centre). A cluster that is not convex, or the whole object, has no single such side, so a
+new polytope picks one cluster point on its start plane, moves it 2ε inside the solid, and orients
+every plane it draws so that this seed stays inside; an added plane is oriented to keep the
+polytope's centroid inside. The all-planes polytope uses the side holding most of the cluster.
+Fitness (paper eq. 2–4)::
+
+    F(I) = α·F_g(I) + β·F_p(I) − γ·|I| / n_max
+
+* ``F_g``: fraction of the cluster's points within ε of the surface of some polytope of ``I``
+  (``|min_i d_i(o)| < ε``, with ``d_i`` the polytope signed distance ``min_j(d_j − n_j·x)``).
+* ``F_p``: the per-polytope term, the fraction of a polytope's voxels inside the target volume
+  (``V(h) < τ``). The paper SUMS it over the polytopes of ``I``; a sum grows by up to 1 with every
+  polytope while the size penalty only costs γ/n_max, so more polytopes would be rewarded blindly.
+  We use the MEAN over ``I`` instead: it stays in [0, 1], a polytope that is fully inside costs
+  nothing, one that leaks out of the target lowers it, and the number of parts is decided by
+  ``F_g`` against the size penalty alone.
+
+Speed: every per-plane quantity is computed once per cluster: for each oriented plane, its signed
+distance at the sampled points (F_g) and a bit mask of the voxel nodes on its inner side (F_p). A
+polytope's terms are then a ``min`` over a few rows and an AND of a few bit masks, cached by its
+(plane ids, signs) key, so an evaluation costs microseconds and no vertex enumeration is needed
+during the search; pycddlib (through ``Polytope``) runs only for the returned polytopes. The cost
+per generation is linear in the number of planes, so a cluster with many planes cannot stall it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
+from polysim.util.deadline import Deadline
+from polysim.errors import PolysimError
+from polysim.geometry.polytope import Polytope
+from polysim.stages.volume import grid_for, grid_nodes
+
+#: What the pipeline may hand the EA: the whole object or one cluster per problem.
+SCOPES = ("object", "cluster")
+#: A polytope: sorted tuple of (plane id, sign) pairs.
+Key = tuple[tuple[int, int], ...]
+#: An individual: a tuple of polytope keys (order matters for crossover).
+Individual = tuple[Key, ...]
+
+
+@dataclass(frozen=True)
+class EvolveConfig:
+    """Parameters of the EA; defaults are the authors' (``main_csg.cpp``) unless noted.
+
+    Attributes:
+        population: individuals per generation.
+        tournament: tournament size of the selection.
+        crossover_rate: probability that a selected pair is recombined.
+        mutation_rate: probability that an offspring is mutated.
+        min_planes, max_planes: planes drawn for a new random polytope (the walk on G_N stops
+            early when it runs out of planes). Authors: 4–6; we allow 8 so prisms fit.
+        max_polytopes: n_max, the most polytopes an individual may hold (normalises the size term;
+            8 so a whole-object solve can hold a table's five parts).
+        max_iterations: generation cap (authors: 30; 100 lets small parts be found, at ~20 ms a
+            generation).
+        stall_iterations: stop when the best fitness has not improved for this many generations
+            (authors: 30 = never before the cap).
+        alpha, beta, gamma: weights of F_g, F_p and the size penalty (paper: 1, 1, 0.1).
+        voxel: voxel step for F_p as a fraction of the problem bounds' diagonal (authors: 0.05 of
+            a unit cube, i.e. ~0.03 of its diagonal).
+        inside_tolerance: τ, a voxel counts as inside when ``V < τ``; in multiples of the voxel
+            step (the target surface is blurred by about half a grid step).
+        max_points: cluster points sampled (with the rng) for F_g; more adds time, not accuracy.
+        accept_score: accept the all-planes polytope of the cluster without search when both its
+            F_p and its F_g reach this value (authors: F_p == 1); also the F_p up to which a new
+            random polytope is closed with seed-side planes (``_Operators._close``).
+        min_voxels: a polytope with fewer voxel nodes than this is empty and never created.
+        scope: what the pipeline hands this solver (``polysim.pipeline.object_scope``): "object"
+            (default: the whole object, every plane, one problem) or "cluster" (one problem per
+            weakly convex cluster, as the paper). Same values as ``ExactConfig.scope``.
+    """
+
+    population: int = 50
+    tournament: int = 2
+    crossover_rate: float = 0.4
+    mutation_rate: float = 0.4
+    min_planes: int = 4
+    max_planes: int = 8
+    max_polytopes: int = 8
+    max_iterations: int = 100
+    stall_iterations: int = 25
+    alpha: float = 1.0
+    beta: float = 1.0
+    gamma: float = 0.1
+    voxel: float = 0.015
+    inside_tolerance: float = 0.5
+    max_points: int = 2000
+    accept_score: float = 0.99
+    min_voxels: int = 4
+    scope: str = "object"
+
+    def __post_init__(self) -> None:
+        if self.scope not in SCOPES:
+            raise PolysimError(f"evolve: scope must be one of {', '.join(SCOPES)}, got {self.scope!r}")
+        if self.population < 2 or self.tournament < 1 or self.max_polytopes < 1:
+            raise PolysimError("evolve: population >= 2, tournament >= 1 and max_polytopes >= 1 required")
+        if not (1 <= self.min_planes <= self.max_planes):
+            raise PolysimError(f"evolve: need 1 <= min_planes <= max_planes, got {self.min_planes}, {self.max_planes}")
+        if not (0.0 < self.voxel < 0.5):
+            raise PolysimError(f"evolve: voxel must be in (0, 0.5) of the diagonal, got {self.voxel}")
+
+
+@dataclass(frozen=True)
+class PolytopeTerms:
+    """Cached per-polytope quantities."""
+
+    fp: float  # F_p: fraction of its voxels inside the target
+    cover: np.ndarray  # packed bits: sampled points within ε of its surface
+    covered: int  # number of those points
+    voxels: int  # number of voxel nodes inside it
+
+
+def _popcount(bits: np.ndarray) -> int:
+    return int(np.bitwise_count(bits).sum())
+
+
+class ClusterFitness:
+    """Fitness of individuals for one cluster, with every per-plane term precomputed.
+
+    Attributes:
+        pool: the planes a polytope may use: the cluster's planes P_c and their G_N neighbours.
+        oriented: (2·|pool|, 2) int64 rows (plane id, sign), both signs of every pool plane.
+        primary: plane id -> the sign whose inner side holds most of the cluster's points.
+        seeds: the sampled cluster points moved 2ε inward along their normals (inside the solid).
+    """
+
+    def __init__(self, problem: ClusterProblem, config: EvolveConfig, rng: np.random.Generator):
+        self.problem = problem
+        self.config = config
+        planes = np.asarray(problem.planes, dtype=np.float64).reshape(-1, 4)
+        k = len(planes)
+        own = np.unique(np.asarray(problem.plane_ids, dtype=np.int64))
+        if len(own) == 0 or own.min() < 0 or own.max() >= k:
+            raise PolysimError(f"evolve: cluster {problem.index} has no valid planes")
+        adjacency = np.asarray(problem.adjacency, dtype=bool)
+        pool = np.union1d(own, np.flatnonzero(adjacency[own].any(axis=0)))
+        pts = np.asarray(problem.points, dtype=np.float64).reshape(-1, 3)
+        if len(pts) == 0:
+            raise PolysimError(f"evolve: cluster {problem.index} has no points")
+        self._sample = np.arange(len(pts))
+        if len(pts) > config.max_points:
+            self._sample = np.sort(rng.choice(len(pts), config.max_points, replace=False))
+            pts = pts[self._sample]
+        self.points = pts
+        eps = float(problem.epsilon)
+        self.epsilon = eps
+        # Orientation. Every pool plane is offered with both signs; a new polytope orients its planes
+        # so that one interior seed point (a cluster point pushed 2ε inside) is inside all of them.
+        # ``primary`` is the side holding most of the cluster (used for the all-planes polytope).
+        side = planes[pool, 3][:, None] - planes[pool, :3] @ pts.T  # >0 inner side
+        out_pos = (side < -eps).mean(axis=1)
+        out_neg = (side > eps).mean(axis=1)
+        rows: list[tuple[int, int]] = []
+        self.primary: dict[int, int] = {}
+        for j, pid in enumerate(pool):
+            primary = 1 if out_pos[j] <= out_neg[j] else -1
+            self.primary[int(pid)] = primary
+            rows += [(int(pid), primary), (int(pid), -primary)]
+        self.oriented = np.array(rows, dtype=np.int64)
+        self.index_of = {(int(p), int(s)): i for i, (p, s) in enumerate(self.oriented)}
+        nrm = np.asarray(problem.normals, dtype=np.float64).reshape(-1, 3)
+        if len(nrm) != len(np.asarray(problem.points).reshape(-1, 3)):
+            raise PolysimError(f"evolve: cluster {problem.index} needs one normal per point")
+        if len(nrm) > len(pts):
+            nrm = nrm[self._sample]
+        self.seeds = pts - 2.0 * eps * nrm  # just inside the surface
+        on_plane = np.abs(side) < eps
+        self.on_plane = {int(pid): np.flatnonzero(on_plane[j]) for j, pid in enumerate(pool)}
+        self.own = own
+        self.pool = pool
+        self.neighbours = {int(p): [int(q) for q in pool if adjacency[p, q]] for p in pool}
+        signed = planes[self.oriented[:, 0]] * self.oriented[:, 1:2].astype(np.float64)
+        self.signed_planes = signed
+        # F_g: signed distance of every sampled point to every oriented plane, plus the bounds box.
+        lo, hi = np.asarray(problem.bounds, dtype=np.float64)
+        self.bounds = (lo, hi)
+        self.point_sd = signed[:, 3][:, None] - signed[:, :3] @ pts.T
+        box_sd = np.minimum(pts - lo, hi - pts).min(axis=1)
+        self.box_sd = box_sd
+        # F_p: voxel nodes over the bounds; bit mask per oriented plane and of the target's inside.
+        diag = float(np.linalg.norm(hi - lo))
+        step = config.voxel * diag
+        origin, shape = grid_for(lo, hi, step)
+        nodes = grid_nodes(origin, step, shape)
+        nodes = nodes[np.all((nodes >= lo) & (nodes <= hi), axis=1)]
+        tau = config.inside_tolerance * step
+        self.target_bits = np.packbits(problem.volume(nodes) < tau)
+        self.plane_bits = np.packbits((signed[:, 3][:, None] - signed[:, :3] @ nodes.T) >= 0.0, axis=1)
+        self.n_nodes = len(nodes)
+        self.nodes = nodes
+        self.voxel_step = step
+        self.cache: dict[Key, PolytopeTerms] = {}
+
+    # ------------------------------------------------------------------ per polytope
+    def terms(self, key: Key) -> PolytopeTerms:
+        """F_p, coverage and voxel count of a polytope (cached by its key)."""
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        idx = [self.index_of[ps] for ps in key]
+        inside = np.bitwise_and.reduce(self.plane_bits[idx], axis=0)
+        voxels = _popcount(inside)
+        fp = _popcount(inside & self.target_bits) / voxels if voxels else 0.0
+        sd = np.minimum(self.point_sd[idx].min(axis=0), self.box_sd)
+        near = np.abs(sd) < self.epsilon
+        terms = PolytopeTerms(fp=float(fp), cover=np.packbits(near), covered=int(near.sum()), voxels=voxels)
+        self.cache[key] = terms
+        return terms
+
+    def valid(self, key: Key) -> bool:
+        return len(key) > 0 and self.terms(key).voxels >= self.config.min_voxels
+
+    # ------------------------------------------------------------------ per individual
+    def parts(self, individual: Individual) -> tuple[float, float]:
+        """(F_g, F_p) of an individual (F_p is the mean over its polytopes, see the module doc)."""
+        if not individual:
+            return 0.0, 0.0
+        terms = [self.terms(k) for k in individual]
+        cover = np.bitwise_or.reduce(np.stack([t.cover for t in terms]), axis=0)
+        fg = _popcount(cover) / len(self.points)
+        fp = float(np.mean([t.fp for t in terms]))
+        return fg, fp
+
+    def __call__(self, individual: Individual) -> float:
+        if not individual:
+            return -np.inf
+        fg, fp = self.parts(individual)
+        c = self.config
+        return c.alpha * fg + c.beta * fp - c.gamma * len(individual) / c.max_polytopes
+
+    def all_planes_key(self) -> Key:
+        """The polytope of every cluster plane in its primary orientation (the early-accept test)."""
+        return tuple(sorted((int(p), self.primary[int(p)]) for p in self.own))
+
+    def sign_for(self, pid: int, point: np.ndarray) -> int:
+        """The orientation of plane ``pid`` that keeps ``point`` inside."""
+        row = self.problem.planes[pid]
+        return 1 if row[3] - row[:3] @ point >= 0.0 else -1
+
+    def interior_point(self, key: Key) -> np.ndarray:
+        """A point inside a polytope: the mean of its voxel nodes (inside, as it is convex)."""
+        idx = [self.index_of[ps] for ps in key]
+        inside = np.unpackbits(np.bitwise_and.reduce(self.plane_bits[idx], axis=0), count=self.n_nodes).astype(bool)
+        return self.nodes[inside].mean(axis=0)
+
+
+# ---------------------------------------------------------------------- variation
+class _Operators:
+    """Random polytopes, crossover and mutation, all drawing from one Generator."""
+
+    def __init__(self, fit: ClusterFitness, config: EvolveConfig, rng: np.random.Generator):
+        self.fit = fit
+        self.config = config
+        self.rng = rng
+
+    def random_polytope(self, attempts: int = 8) -> Key | None:
+        """A random cluster plane, then a random walk to neighbours on G_N (paper: initialisation).
+
+        Each plane is oriented so that a seed point just inside the start plane's face stays inside.
+        """
+        c, rng, fit = self.config, self.rng, self.fit
+        for _ in range(attempts):
+            count = int(rng.integers(c.min_planes, c.max_planes + 1))
+            current = int(fit.own[rng.integers(len(fit.own))])
+            members = fit.on_plane[current]
+            if len(members) == 0:
+                continue
+            seed = fit.seeds[members[rng.integers(len(members))]]
+            chosen = {current: fit.sign_for(current, seed)}
+            while len(chosen) < min(count, len(fit.pool)):
+                options = [q for q in fit.neighbours[current] if q not in chosen]
+                if not options:  # no unused neighbour left: any unused pool plane (as the authors)
+                    options = [int(q) for q in fit.pool if int(q) not in chosen]
+                current = options[int(rng.integers(len(options)))]
+                chosen[current] = fit.sign_for(current, seed)
+            key = self._close(tuple(sorted(chosen.items())), seed)
+            if fit.valid(key):
+                return key
+        return None
+
+    def _close(self, key: Key, seed: np.ndarray) -> Key:
+        """Add the G_N neighbour plane (oriented to keep ``seed`` inside) that raises F_p most, while
+        one does and F_p < ``accept_score``: the planes of the seed's part that the walk missed (a
+        polytope that already fits is left alone, so a roof's eaves are not trimmed to the walls).
+        A thin part (a table leg: six planes, four of them in parallel pairs) is rarely drawn whole
+        by the walk, and one missing plane lets it leak far out of the target, so selection never
+        keeps it to be repaired."""
+        fit = self.fit
+        fp = fit.terms(key).fp
+        while fp < self.config.accept_score:
+            used = {p for p, _ in key}
+            options = sorted({q for p in used for q in fit.neighbours[p]} - used)
+            trials = [tuple(sorted(key + ((q, fit.sign_for(q, seed)),))) for q in options]
+            trials = [t for t in trials if fit.valid(t)]
+            if not trials:
+                break
+            best = max(trials, key=lambda t: fit.terms(t).fp)
+            if fit.terms(best).fp <= fp:
+                break
+            key, fp = best, fit.terms(best).fp
+        return key
+
+    def random_individual(self) -> Individual:
+        size = int(self.rng.integers(1, self.config.max_polytopes + 1))
+        out: list[Key] = []
+        for _ in range(size):
+            key = self.random_polytope()
+            if key is not None and key not in out:
+                out.append(key)
+        return tuple(out)
+
+    def crossover(self, a: Individual, b: Individual) -> tuple[Individual, Individual]:
+        """Exchange tails: a[:i] + b[j:] and b[:j] + a[i:] (sequences of polytopes swap)."""
+        if not a or not b:
+            return a, b
+        i = int(self.rng.integers(len(a) + 1))
+        j = int(self.rng.integers(len(b) + 1))
+        return self._clean(a[:i] + b[j:]), self._clean(b[:j] + a[i:])
+
+    def mutate(self, ind: Individual) -> Individual:
+        """One of the paper's three modes: replace polytopes, add/remove a polytope, modify a polytope
+        (add a plane as the paper, swap one as the authors' code does, or drop one)."""
+        rng, fit = self.rng, self.fit
+        mode = int(rng.integers(3))
+        out = list(ind)
+        if mode == 0 and out:  # replace random polytopes by new random ones
+            for pos in np.flatnonzero(rng.random(len(out)) < max(0.5, 1.0 / len(out))):
+                new = self.random_polytope()
+                if new is not None:
+                    out[int(pos)] = new
+        elif mode == 1:  # add or remove a random polytope
+            if out and (len(out) >= self.config.max_polytopes or rng.random() < 0.5):
+                del out[int(rng.integers(len(out)))]
+            else:
+                new = self.random_polytope()
+                if new is not None:
+                    out.insert(int(rng.integers(len(out) + 1)), new)
+        elif out:  # modify a polytope: add a plane (paper), swap one (authors' MODIFY) or drop one
+            pos = int(rng.integers(len(out)))
+            key = out[pos]
+            used = {p for p, _ in key}
+            options = sorted({q for p in used for q in fit.neighbours[p]} - used)
+            if not options:
+                options = sorted({int(q) for q in fit.pool} - used)
+            if options:
+                pid = options[int(rng.integers(len(options)))]
+                centre = fit.interior_point(key)
+                how = int(rng.integers(3)) if len(key) > 1 else 0  # 0 add, 1 swap, 2 remove
+                kept = key
+                if how:
+                    drop = int(rng.integers(len(key)))
+                    kept = key[:drop] + key[drop + 1:]
+                new = kept if how == 2 else tuple(sorted(kept + ((pid, fit.sign_for(pid, centre)),)))
+                if fit.valid(new):
+                    out[pos] = new
+        return self._clean(tuple(out))
+
+    def _clean(self, ind: Individual) -> Individual:
+        seen: list[Key] = []
+        for k in ind:
+            if k not in seen:
+                seen.append(k)
+        return tuple(seen[: self.config.max_polytopes])
+
+
+def _elite(fit: ClusterFitness, population: Sequence[Individual], n_max: int) -> Individual:
+    """Assemble an individual from the population-wide best polytopes (paper: elite selection).
+
+    Distinct polytopes are ranked by F_p (ties: more covered points first) and added greedily while
+    the fitness improves: the best per-polytope scores, without padding with redundant slivers.
+    """
+    keys = sorted({k for ind in population for k in ind})
+    ranked = sorted(keys, key=lambda k: (-fit.terms(k).fp, -fit.terms(k).covered, k))
+    elite: Individual = ()
+    best = -np.inf
+    for key in ranked:
+        if len(elite) >= n_max:
+            break
+        trial = elite + (key,)
+        score = fit(trial)
+        if score > best + 1e-12:
+            elite, best = trial, score
+    return elite
+
+
+def _tournament(scores: np.ndarray, size: int, rng: np.random.Generator) -> int:
+    picks = rng.integers(len(scores), size=size)
+    return int(picks[np.argmax(scores[picks])])
+
+
+# ---------------------------------------------------------------------- the solver
+def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(),
+                   rng: np.random.Generator | None = None, progress=None,
+                   deadline: Deadline | None = None) -> list[PolytopeCandidate]:
+    """Polytopes fitting one cluster, by the paper's EA, then a greedy :func:`polish` of the best.
+
+    Args:
+        problem: the cluster (points, planes P_c, G_N, target volume, ε, bounds).
+        config: EA parameters.
+        rng: the only source of randomness (same rng state -> same result).
+        progress: a ``Progress`` (a bar over generations) or None.
+        deadline: a wall-clock budget; once it is spent the generations (and the polish) stop and
+            the best individual so far is returned (``deadline.hit`` then says so). The initial
+            population is always built, so there is a best individual.
+
+    Returns:
+        The polytopes of the best individual (empty ones never occur), each with its F_p as score.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    fit = ClusterFitness(problem, config, rng)
+    ops = _Operators(fit, config, rng)
+    label = f"cluster {problem.index}" if problem.index >= 0 else "object"
+    full = fit.all_planes_key()
+    if fit.valid(full):
+        fg, fp = fit.parts((full,))
+        if fp >= config.accept_score and fg >= config.accept_score:
+            if progress is not None:
+                progress.bar(1, 1, label)
+            return _candidates(fit, (full,))
+    population = [ops.random_individual() for _ in range(config.population)]
+    population = [ind for ind in population if ind] or [((full,) if fit.valid(full) else ())]
+    best: Individual = max(population, key=fit)
+    best_score = fit(best)
+    stall = 0
+    for gen in range(config.max_iterations):
+        if deadline is not None and deadline.expired():
+            break
+        if progress is not None:
+            progress.bar(gen, config.max_iterations, label)
+        elite = _elite(fit, population, config.max_polytopes)
+        scores = np.array([fit(ind) for ind in population])
+        nxt: list[Individual] = [best] + ([elite] if elite else [])
+        while len(nxt) < config.population:
+            a = population[_tournament(scores, config.tournament, rng)]
+            b = population[_tournament(scores, config.tournament, rng)]
+            if rng.random() < config.crossover_rate:
+                a, b = ops.crossover(a, b)
+            for child in (a, b):
+                if rng.random() < config.mutation_rate:
+                    child = ops.mutate(child)
+                if child and len(nxt) < config.population:
+                    nxt.append(child)
+        population = nxt
+        gen_best = max(population, key=fit)
+        gen_score = fit(gen_best)
+        if gen_score > best_score + 1e-9:
+            best, best_score, stall = gen_best, gen_score, 0
+        else:
+            stall += 1
+            if stall >= config.stall_iterations:
+                break
+    if progress is not None:
+        progress.bar(config.max_iterations, config.max_iterations, label)
+    return _candidates(fit, polish(fit, best, deadline))
+
+
+def polish(fit: ClusterFitness, individual: Individual, deadline: Deadline | None = None) -> Individual:
+    """Greedy local search on the best individual, deterministic and cheap (terms are cached).
+
+    Moves: drop a polytope, drop a plane, or swap a plane for another pool plane (oriented to keep
+    the polytope's centroid inside). A move is taken when it raises ``(fitness to 1e-3, voxels of all
+    polytopes, -planes)`` lexicographically, so the search ends. Growing one piece to a whole
+    part at equal fitness lets its twin piece go next: two-step moves the random operators rarely
+    hit (an H-shape's uprights found as two overlapping halves each). Stops early, keeping the
+    moves made so far, once ``deadline`` is spent.
+    """
+
+    def potential(ind: Individual) -> tuple[float, int, int]:
+        return (round(fit(ind), 3), sum(fit.terms(k).voxels for k in ind), -sum(len(k) for k in ind))
+
+    best = individual
+    current = potential(best)
+    while deadline is None or not deadline.expired():
+        move = None
+        for i, key in enumerate(best):
+            trials: list[Individual] = []
+            if len(best) > 1:
+                trials.append(best[:i] + best[i + 1:])
+            centre = fit.interior_point(key)
+            used = {p for p, _ in key}
+            for j in range(len(key)):
+                rest = key[:j] + key[j + 1:]
+                options = [rest] + [tuple(sorted(rest + ((int(q), fit.sign_for(int(q), centre)),)))
+                                    for q in fit.pool if int(q) not in used]
+                trials += [tuple(dict.fromkeys(best[:i] + (k,) + best[i + 1:])) for k in options if fit.valid(k)]
+            for trial in trials:
+                value = potential(trial)
+                if value > current:
+                    move, current = trial, value
+                    break
+            if move is not None:
+                break
+        if move is None:
+            return best
+        best = move
+    return best
+
+
+def polytope_of(planes: np.ndarray, key: Key, bounds: np.ndarray, interior: np.ndarray | None = None) -> Polytope:
+    """The polytope of oriented plane ids clipped to ``bounds`` (the box the EA scores it in),
+    reduced to its facet planes, with its mesh checked (see :func:`checked_polytope`)."""
+    rows = np.array([planes[p] * s for p, s in key], dtype=np.float64)
+    return checked_polytope(Polytope(rows).clipped(bounds[0], bounds[1]), interior)
+
+
+def qhull_vertices(planes: np.ndarray, interior: np.ndarray | None = None) -> np.ndarray | None:
+    """Vertices of ``{x : n·x <= d}`` by Qhull's half-space intersection around ``interior``
+    (default: a Chebyshev centre from a plain LP); None when there is no interior or Qhull fails.
+    A second, independent vertex enumeration to cross-check pycddlib with."""
+    from scipy.optimize import linprog
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
+    n, d = planes[:, :3], planes[:, 3]
+    if interior is None:  # max r s.t. n·x + r <= d
+        res = linprog([0, 0, 0, -1], A_ub=np.hstack([n, np.ones((len(n), 1))]), b_ub=d,
+                      bounds=[(None, None)] * 3 + [(0, None)], method="highs-ds")
+        if res.status != 0 or not res.x[3] > 0:
+            return None
+        interior = res.x[:3]
+    try:
+        return HalfspaceIntersection(np.hstack([n, -d[:, None]]), np.asarray(interior, dtype=np.float64)).intersections
+    except QhullError:
+        return None
+
+
+def checked_polytope(poly: Polytope, interior: np.ndarray | None = None) -> Polytope:
+    """``poly`` reduced to its facet planes; when pycddlib/HiGHS fail on a near-degenerate plane
+    set, the same solid rebuilt from :func:`qhull_vertices`. Raises PolysimError when both fail."""
+    try:
+        if poly.is_empty:
+            return poly
+        reduced = poly.without_redundant()
+        reduced.mesh()
+        return reduced
+    except PolysimError:
+        pass
+    verts = qhull_vertices(np.asarray(poly.planes), interior)
+    if verts is None:
+        raise PolysimError(f"cannot enumerate the vertices of a {len(poly.planes)}-plane polytope")
+    hull = Polytope.from_points(verts)
+    hull.mesh()
+    return hull
+
+
+def _candidates(fit: ClusterFitness, individual: Individual) -> list[PolytopeCandidate]:
+    out = []
+    planes = np.asarray(fit.problem.planes, dtype=np.float64)
+    for key in individual:
+        try:
+            poly = polytope_of(planes, key, np.asarray(fit.problem.bounds, dtype=np.float64),
+                               fit.interior_point(key))
+            if poly.is_empty:
+                continue
+        except PolysimError:  # numerically degenerate plane set: not a usable part
+            continue
+        out.append(PolytopeCandidate(
+            plane_ids=tuple(p for p, _ in key),
+            signs=tuple(s for _, s in key),
+            polytope=poly,
+            score=fit.terms(key).fp,
+            cluster=int(fit.problem.index),
+        ))
+    return out

@@ -1,0 +1,258 @@
+"""Exact polytope solver (issue 9): plane arrangement + minimum set cover, no randomness.
+
+The evolutionary search (``polysim.solvers.ea``) is stochastic and can miss the smallest decomposition.
+This solver is deterministic: (1) an adaptive BSP of the problem box by the fitted planes, split only
+where the target surface crosses a cell (``arrangement``); (2) each cell labelled inside/outside by
+a quadrature of the target volume (``labelling``); (3) maximal convex unions of inside cells, each
+an intersection of signed planes (``candidates``); (4) a minimum-cardinality then minimum-overlap
+cover of the inside cells by them, an integer program solved by HiGHS (``selection``).
+
+Same signature and outputs as ``evolve.evolve_cluster``; ``rng`` is accepted for compatibility and
+not used, so the result is the same for any seed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
+from polysim.errors import PolysimError
+from polysim.geometry.polytope import Polytope
+from polysim.util.progress import Progress
+from polysim.solvers.exact.arrangement import (N_BOX, ON_PLANE, Arrangement, arrangement_planes, box_cell, box_constraints,
+                          build_arrangement, clip, facet_basis, quadrature, surface_band, tetrahedra)
+from polysim.solvers.exact.candidates import Candidate, generate_candidates
+from polysim.solvers.exact.config import SCOPES, TIE_BREAKS, ExactConfig
+from polysim.solvers.exact.labelling import Labels, label_cells
+from polysim.solvers.exact.selection import Selection, select_cover
+
+__all__ = ["ExactConfig", "ExactResult", "SCOPES", "TIE_BREAKS", "merge_problems", "solve_cluster", "solve_detailed"]
+
+#: A face of a part carrying less than this fraction of the part's squared diagonal is no facet.
+MIN_FACET_AREA = 1e-10
+#: The convex shortcut needs this fraction of the surface points on the all-planes polytope (the
+#: structured cloud keeps about 1 % stray points).
+CONVEX_POINTS = 0.95
+
+
+@dataclass(frozen=True, eq=False)
+class ExactResult:
+    """What :func:`solve_detailed` found, for benchmarks and diagnostics.
+
+    Attributes:
+        parts: the selected parts (what :func:`solve_cluster` returns).
+        arrangement, labels: the cells and their labels.
+        candidates: the candidate pool the cover chose from.
+        selection: the chosen candidate indices, uncovered cells and the method used
+            (``"milp"``, ``"milp-time-limit"`` or ``"greedy"``; ``used_fallback`` says the latter).
+        timings: seconds per step (arrangement, candidates, selection; or convex when the
+            intersection of all planes was the answer and no arrangement was built).
+    """
+
+    parts: list[PolytopeCandidate]
+    arrangement: Arrangement | None
+    labels: Labels | None
+    candidates: list[Candidate]
+    selection: Selection | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def used_fallback(self) -> bool:
+        return self.selection is not None and self.selection.method == "greedy"
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Cells (BSP leaves, after refinement, inside), candidates and parts."""
+        arr, lab = self.arrangement, self.labels
+        return {
+            "bsp_cells": arr.bsp_leaves if arr else 0,
+            "cells": len(arr.cells) if arr else 0,
+            "inside_cells": int(lab.inside.sum()) if lab is not None else 0,
+            "candidates": len(self.candidates),
+            "parts": len(self.parts),
+        }
+
+
+def solve_cluster(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
+                  rng: np.random.Generator | None = None, progress: Progress | None = None) -> list[PolytopeCandidate]:
+    """Parts for one cluster (``problem.index >= 0``) or the whole object (``index = -1``).
+
+    A whole-object problem covers every inside cell; a cluster problem only the inside cells its
+    surface points bound (the cells just inside them), so clusters do not claim each other's parts.
+    A problem without planes has no parts.
+    ``rng`` is unused (deterministic solver; kept for the shared solver signature).
+    """
+    return solve_detailed(problem, config, progress).parts
+
+
+def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
+                   progress: Progress | None = None) -> ExactResult:
+    """:func:`solve_cluster` with the cells, candidates and selection it went through."""
+    _check(problem)
+    timings: dict[str, float] = {}
+    if not np.asarray(problem.plane_ids).size:  # no planes bound any part
+        return ExactResult([], None, None, [], None, timings)
+    t0 = time.perf_counter()
+    convex = _convex_shortcut(problem, config)
+    if convex is not None:
+        timings["convex"] = time.perf_counter() - t0
+        if progress is not None:
+            progress.message(f"exact: problem {problem.index}: convex, the intersection of all planes is the part")
+        return ExactResult([convex], None, None, [], None, timings)
+    arr = build_arrangement(problem, config, progress)
+    labels = label_cells(arr, config.inside_fraction, config.min_points)
+    timings["arrangement"] = time.perf_counter() - t0
+    required = _required_cells(problem, arr, labels)
+    if not len(required):
+        return ExactResult([], arr, labels, [], None, timings)
+    t0 = time.perf_counter()
+    pool = generate_candidates(arr, labels, required, config.max_outside)
+    timings["candidates"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    selection = _select(pool, labels, required, config)
+    timings["selection"] = time.perf_counter() - t0
+    if progress is not None:
+        note = {"milp": "optimal cover", "milp-time-limit": "best cover at the MILP time limit",
+                "greedy": "MILP found no cover in time: GREEDY FALLBACK used"}[selection.method]
+        progress.message(f"exact: problem {problem.index}: {arr.bsp_leaves} BSP cells, {len(arr.cells)} cells "
+                         f"({int(labels.inside.sum())} inside), {len(pool)} candidates, "
+                         f"{len(selection.chosen)} parts, {note}")
+    parts = [p for p in (_part(problem, arr, pool[j], config) for j in selection.chosen) if p is not None]
+    parts.sort(key=lambda p: (-p.polytope.volume, p.plane_ids, p.signs))
+    return ExactResult(parts, arr, labels, pool, selection, timings)
+
+
+def merge_problems(problems: Sequence[ClusterProblem]) -> ClusterProblem:
+    """One whole-object problem (``index = -1``) from per-cluster problems sharing planes and volume:
+    all their points and the union of their planes."""
+    if not problems:
+        raise PolysimError("exact: no cluster problems to merge")
+    first = problems[0]
+    return ClusterProblem(
+        index=-1,
+        points=np.vstack([p.points for p in problems]),
+        normals=np.vstack([p.normals for p in problems]),
+        plane_ids=np.unique(np.concatenate([np.asarray(p.plane_ids, dtype=np.int64) for p in problems])),
+        planes=first.planes, adjacency=first.adjacency, volume=first.volume,
+        epsilon=first.epsilon, bounds=first.bounds)
+
+
+def _check(problem: ClusterProblem) -> None:
+    bounds = np.asarray(problem.bounds, dtype=np.float64)
+    if bounds.shape != (2, 3) or not np.all(np.isfinite(bounds)) or not np.all(bounds[1] > bounds[0]):
+        raise PolysimError(f"exact: problem {problem.index} has invalid bounds (need finite lo < hi, shape (2, 3))")
+    planes = np.asarray(problem.planes)
+    ids = np.asarray(problem.plane_ids)
+    if planes.ndim != 2 or planes.shape[1] != 4 or (ids.size and (ids.min() < 0 or ids.max() >= len(planes))):
+        raise PolysimError(f"exact: problem {problem.index} has plane ids outside its (k, 4) planes")
+    if not np.isfinite(problem.epsilon) or problem.epsilon <= 0:
+        raise PolysimError(f"exact: problem {problem.index} needs a positive epsilon, got {problem.epsilon}")
+    if np.shape(problem.points) != np.shape(problem.normals):
+        raise PolysimError(f"exact: problem {problem.index} has points and normals of different shapes")
+
+
+def _required_cells(problem: ClusterProblem, arr: Arrangement, labels: Labels) -> np.ndarray:
+    """Inside cells the cover must account for: all of them for the whole object; for a cluster, the
+    inside cells containing a point pushed epsilon inward from one of its surface points."""
+    inside = np.flatnonzero(labels.inside)
+    if problem.index < 0 or not len(inside):
+        return inside
+    pts = np.asarray(problem.points, dtype=np.float64).reshape(-1, 3)
+    probe = pts - problem.epsilon * np.asarray(problem.normals, dtype=np.float64).reshape(-1, 3)
+    keep = []
+    for i in inside:  # each cell tests only the points tracked into it
+        cell = arr.cells[i]
+        if not len(cell.points):
+            continue
+        used = np.flatnonzero(cell.signs != 0)
+        rows = arr.constraints[used] * cell.signs[used, None]
+        q = probe[cell.points]
+        if np.any(np.all(q @ rows[:, :3].T <= rows[:, 3] + arr.tolerance, axis=1)):
+            keep.append(i)
+    return np.array(keep, dtype=np.int64)
+
+
+def _select(pool: list[Candidate], labels: Labels, required: np.ndarray, config: ExactConfig) -> Selection:
+    """The cover program's costs in parts: one per part, the outside volume of a candidate that is
+    not valid on its own and the penalty of an uncovered cell in units of ``negligible·V``, and a
+    tie-breaker that weighs less than one part in total: overlap, then covered volume
+    (``min_overlap``), or minus the parts' volume (``max_volume``)."""
+    v_in = max(labels.inside_volume, 1e-300)
+    unit = config.negligible_volume * v_in
+    inside = np.flatnonzero(labels.inside)
+    covers = np.zeros((len(labels.volume), len(pool)), dtype=bool)
+    for j, cand in enumerate(pool):
+        covers[cand.cells, j] = True
+    vol = np.array([c.volume for c in pool])
+    out = np.array([c.outside for c in pool])
+    impure = out > config.max_outside * vol
+    tie = (vol + out) / v_in
+    cell_share = labels.volume[inside] / v_in
+    weight = 0.4 / (tie.sum() + 1.01 * cell_share.sum() + 1.0)
+    penalties = labels.inside_part[required] / unit
+    if config.tie_break == "max_volume":
+        costs = 1.0 + np.where(impure, out / unit, 0.0) + weight * (out - vol) / v_in
+        return select_cover(covers[required], costs, penalties, config.time_limit)
+    costs = 1.0 + np.where(impure, out / unit, 0.0) + weight * tie
+    return select_cover(covers[required], costs, penalties, config.time_limit,
+                        credit_cover=covers[inside], credits=weight * 1.01 * cell_share)
+
+
+def _convex_shortcut(problem: ClusterProblem, config: ExactConfig) -> PolytopeCandidate | None:
+    """The one part of a convex object, found without an arrangement: the intersection of all its
+    planes (inner sides), when ``CONVEX_POINTS`` of the surface points lie within epsilon of its
+    boundary and it lies in the target (score >= 1 - max_outside). Whole-object problems only (a
+    cluster's target also holds other clusters' parts)."""
+    pts = np.asarray(problem.points, dtype=np.float64).reshape(-1, 3)
+    if problem.index >= 0 or not len(pts):
+        return None
+    lo, hi = np.asarray(problem.bounds, dtype=np.float64)
+    ids = arrangement_planes(problem, config)
+    planes = np.asarray(problem.planes, dtype=np.float64)[ids]
+    depth = np.min(planes[:, 3][None, :] - pts @ planes[:, :3].T, axis=1)  # polytope signed distance
+    if np.mean(np.abs(depth) <= problem.epsilon) < CONVEX_POINTS:
+        return None
+    constraints = np.vstack([box_constraints(lo, hi), planes])
+    arr = Arrangement(constraints=constraints, plane_ids=ids, cells=(), bsp_leaves=0, budget_hit=False,
+                      tolerance=ON_PLANE * float(np.linalg.norm(hi - lo)))
+    everything = Candidate(planes=np.arange(len(ids)), signs=np.ones(len(ids), dtype=np.int8),
+                           cells=np.zeros(0, dtype=np.int64), volume=0.0, outside=0.0)
+    part = _part(problem, arr, everything, config)
+    return part if part is not None and part.score >= 1.0 - config.max_outside else None
+
+
+def _part(problem: ClusterProblem, arr: Arrangement, cand: Candidate, config: ExactConfig) -> PolytopeCandidate | None:
+    """The candidate as a part: its facet planes only (signed), the polytope and its score (the
+    fraction of its volume inside the target dilated by the surface band, as the EA's τ: a grid
+    signed distance blurs thin parts)."""
+    lo, hi = np.asarray(problem.bounds, dtype=np.float64)
+    verts, inc = box_cell(lo, hi, len(arr.constraints))
+    cols = N_BOX + cand.planes
+    rows = arr.constraints[cols] * cand.signs[:, None]
+    clipped = clip(verts, inc, rows, cols, arr.tolerance)
+    if clipped is None:
+        return None
+    verts, inc = clipped
+    basis = facet_basis(arr.constraints[:, :3])
+    _, tri, _, owner = tetrahedra(verts, inc, basis)
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2.0
+    facet_area = np.bincount(owner, weights=area, minlength=len(arr.constraints))
+    diag = float(np.linalg.norm(verts.max(0) - verts.min(0)))
+    facets = np.flatnonzero(facet_area > MIN_FACET_AREA * diag**2)
+    sign_of = np.ones(len(arr.constraints), dtype=np.int64)
+    sign_of[cols] = cand.signs
+    fitted = facets[facets >= N_BOX]
+    ids = arr.plane_ids[fitted - N_BOX]
+    order = np.argsort(ids, kind="stable")
+    fitted, ids = fitted[order], ids[order]
+    box = facets[facets < N_BOX]
+    planes = np.vstack([arr.constraints[fitted] * sign_of[fitted, None], arr.constraints[box]])
+    _, samples, weights = quadrature(verts, inc, basis, config.quadrature)
+    inside = np.asarray(problem.volume(samples)) < surface_band(problem, config)
+    score = float(weights[inside].sum() / weights.sum()) if weights.sum() > 0 else 0.0
+    return PolytopeCandidate(plane_ids=tuple(int(i) for i in ids), signs=tuple(int(s) for s in sign_of[fitted]),
+                             polytope=Polytope(planes), score=score, cluster=int(problem.index))

@@ -1,0 +1,84 @@
+"""Clusters as the surface points of each part of the exact decomposition (not in the paper).
+
+Why a third method: LoS and WCSEG see only visibility, and visibility cannot split a planar face
+that several overlapping parts share. The house's front wall is one plane from the floor to the
+gable, every pair of its points sees every other, so whether the band under the eaves belongs to
+the walls or to the roof is invisible to both; the same holds for the stairs' side faces and the
+ramp's. Measured in ``benchmarks/bench_clustering.py`` they get the true part count with ARI >= 0.9
+on 10 (WCSEG) and 9 (LoS) of the 12 test solids: never the stairs or the house, the ramp only
+from the pipeline's structuring.
+
+The exact solver (``polysim.solvers.exact``: plane arrangement, inside cells, minimum cover) decides the
+parts from the planes and the target volume instead, deterministically and in well under a second
+for a test solid; every structured point then joins the part whose boundary it lies on. Each cluster
+is therefore the boundary of one convex polytope: convex, the strongest form of weakly convex.
+Objects with more planes than ``ExactConfig.max_object_planes`` are first split by WCSEG and solved
+per cluster, as the pipeline's ``exact.scope="auto"`` does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from polysim.solvers.problem import ClusterProblem
+from polysim.solvers.exact import ExactConfig, solve_cluster
+from polysim.errors import PolysimError
+from polysim.util.progress import Progress
+from polysim.stages.structure import StructuredCloud
+from polysim.stages.volume import VolumeConfig, build_target_volume
+from polysim.stages.clustering import ClusterConfig, cluster
+
+#: The problem box is the points' bounding box grown by this fraction of the diagonal (the
+#: pipeline's ``Config.margin``).
+MARGIN = 0.05
+
+
+@dataclass(frozen=True)
+class PartsResult:
+    """What the parts method found.
+
+    Attributes:
+        labels: (m,) part of every structured point (parts that no point lies on are dropped).
+        parts: the exact solver's parts (``PolytopeCandidate``), in solver order.
+        distance: (m,) each point's distance to its part's boundary (input units; a lower bound
+            outside the part, see ``Polytope.signed_distance``).
+    """
+
+    labels: np.ndarray
+    parts: list
+    distance: np.ndarray
+
+
+def parts_clustering(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig,
+                     rng: np.random.Generator, progress: Progress | None = None) -> PartsResult:
+    """Parts clustering of O_s (see module doc); stages timed as clustering.volume/.solve/.assign.
+    ``config`` is taken for the shared signature of the methods: none of its settings apply."""
+    progress = progress or Progress(quiet=True)
+    pts, nrm = structured.points, structured.normals
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    diag = float(np.linalg.norm(hi - lo))
+    bounds = np.stack([lo - MARGIN * diag, hi + MARGIN * diag])
+    exact = ExactConfig(tie_break="min_overlap")  # parts that only touch share few surface points
+    with progress.stage("clustering.volume"):
+        volume = build_target_volume(pts, nrm, VolumeConfig(), scale=diag)
+    with progress.stage("clustering.solve"):
+        if exact.use_object_scope(len(planes)):
+            groups = [(-1, np.ones(len(pts), dtype=bool), np.arange(len(planes), dtype=np.int64))]
+        else:
+            split = cluster(structured, planes, ClusterConfig(method="wcseg"), rng)
+            groups = [(c, split.labels == c, split.plane_sets[c]) for c in range(split.count)]
+        parts = []
+        for index, mask, plane_ids in groups:
+            problem = ClusterProblem(index=index, points=pts[mask], normals=nrm[mask], plane_ids=plane_ids,
+                                     planes=planes, adjacency=structured.adjacency, volume=volume,
+                                     epsilon=float(structured.epsilon), bounds=bounds)
+            parts += solve_cluster(problem, exact)
+    if not parts:
+        raise PolysimError("clustering: the exact solver found no part to cluster by")
+    with progress.stage("clustering.assign"):
+        distance = np.stack([np.abs(p.polytope.signed_distance(pts)) for p in parts], axis=1)
+        labels = np.argmin(distance, axis=1)  # ties (faces two parts share) go to the first part
+    return PartsResult(np.unique(labels, return_inverse=True)[1].astype(np.int64), parts,
+                       distance[np.arange(len(pts)), labels])
