@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from polysim.stages.clustering.visibility import plane_frame
+from polysim.geometry.frames import plane_basis
 from polysim.evaluation.shapes import TestSolid, get_solid
 from polysim.stages.structure import CORNER, CREASE, PLANAR, StructuredCloud
 
@@ -26,7 +26,7 @@ def _face_planes(mesh, planes: np.ndarray, tol: float) -> np.ndarray:
 
 def _grid_on_plane(tri: np.ndarray, plane: np.ndarray, spacing: float) -> np.ndarray:
     """Cell centres of a grid in the plane's frame that fall inside the given (t, 3, 3) triangles."""
-    frame = plane_frame(plane[:3])
+    frame = plane_basis(plane[:3])
     uv = tri @ frame.T  # (t, 3, 2)
     lo = np.floor(uv.reshape(-1, 2).min(axis=0) / spacing) * spacing
     hi = uv.reshape(-1, 2).max(axis=0)

@@ -137,8 +137,7 @@ def test_clustering_and_solver_flags_select_the_papers_pipeline(tmp_path):
 
     args = argparse.Namespace(config=None, clustering="wcseg", solver="exact")
     config = build_config(args)
-    assert config.stage("exact").scope == "cluster" and config.evolve.scope == "cluster"
-    assert config.stage("clustering").method == "wcseg" and config.solver == "exact"
+    assert config.scope == "cluster" and not config.object_scope(3)
+    assert config.clustering.method == "wcseg" and config.solver == "exact"
     default = build_config(argparse.Namespace(config=None, clustering=None, solver=None))
-    assert default.evolve.scope == "object" and default.solver == "ea"
-    assert default.stage("exact").scope == "auto"
+    assert default.scope is None and default.solver == "ea" and default.object_scope(100)

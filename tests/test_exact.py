@@ -196,7 +196,7 @@ def test_cluster_problems_cover_their_own_parts():
             epsilon=structured.epsilon, bounds=np.stack([lo - 0.05 * diag, hi + 0.05 * diag])))
     found = []
     for problem in problems:
-        parts = solve_cluster(problem, ExactConfig(scope="cluster"))
+        parts = solve_cluster(problem, ExactConfig())
         assert parts and all(p.cluster == problem.index for p in parts)
         found += parts
     assert volume_iou([p.polytope for p in found], solid) >= 0.99
@@ -205,12 +205,7 @@ def test_cluster_problems_cover_their_own_parts():
     assert len(solve_cluster(merged, ExactConfig())) == solid.part_count
 
 
-def test_scope_and_config_validation():
-    assert ExactConfig().use_object_scope(10) and not ExactConfig().use_object_scope(200)
-    assert ExactConfig(scope="object").use_object_scope(500)
-    assert not ExactConfig(scope="cluster").use_object_scope(3)
-    with pytest.raises(PolysimError, match="scope"):
-        ExactConfig(scope="everything")
+def test_config_validation():
     with pytest.raises(PolysimError, match="max_outside"):
         ExactConfig(max_outside=1.5)
 

@@ -110,8 +110,9 @@ def test_config_files_and_bad_settings(tmp_path):
     toml = tmp_path / "c.toml"
     toml.write_text('solver = "ea"\n[evolve]\npopulation = 20\nscope = "cluster"\n[clustering]\nmethod = "wcseg"\n')
     config = Config.load(toml)
-    assert config.evolve.population == 20 and config.evolve.scope == "cluster"
-    assert config.stage("clustering").method == "wcseg"
+    assert config.evolve.population == 20 and config.scope == "cluster"  # the former [evolve] scope still loads
+    assert config.clustering.method == "wcseg"
+    assert Config.from_dict({"solver": "ea", "exact": {"scope": "cluster"}}).scope is None  # not the active solver
     js = tmp_path / "c.json"
     js.write_text(json.dumps({"filter": {"min_score": 0.9}, "volume": {"surface": "poisson"}}))
     config = Config.load(js)
@@ -159,28 +160,26 @@ def test_time_limit_returns_the_best_so_far_and_says_so(bracket):
 
 
 def test_a_part_closed_by_the_clipping_box_is_closed_at_the_points_instead():
-    from polysim.solvers.problem import PolytopeCandidate
-    from polysim.pipeline import close_open_sides
+    from polysim.geometry.box import close_open_sides
     from polysim.geometry.polytope import Polytope
 
     points_box = np.array([[0.0, 0.0, 0.0], [2.0, 1.0, 1.0]])
     bounds = points_box + np.array([[-0.1], [0.1]])
     # a part bounded by fitted planes on five sides and open below: the box closes it at z = -0.1
     walls = Polytope.box([0.5, 0.2, -5.0], [1.5, 0.8, 0.7]).planes[[0, 1, 2, 3, 5]]
-    open_part = PolytopeCandidate((0, 1, 2, 3, 4), (1,) * 5, Polytope(walls).clipped(*bounds).without_redundant(), 1.0, -1)
+    open_part = Polytope(walls).clipped(*bounds).without_redundant()
     closed = close_open_sides(open_part, bounds, points_box)
-    assert closed.polytope.vertices[:, 2].min() == pytest.approx(0.0)
-    assert closed.polytope.volume == pytest.approx(1.0 * 0.6 * 0.7)
+    assert closed.vertices[:, 2].min() == pytest.approx(0.0)
+    assert closed.volume == pytest.approx(1.0 * 0.6 * 0.7)
     # a part with a fitted plane on every side is left as it is
-    inner = dataclasses.replace(open_part, polytope=Polytope.box([0.5, 0.2, 0.1], [1.5, 0.8, 0.7]))
+    inner = Polytope.box([0.5, 0.2, 0.1], [1.5, 0.8, 0.7])
     assert close_open_sides(inner, bounds, points_box) is inner
     # a slab under the only plane found (a thin plate's two sheets merged into its mid-plane): closed
     # at the points just below it, it is a sliver thinner than the fitting tolerance and is dropped
     flat_box = np.array([[0.0, 0.0, 0.49], [2.0, 1.0, 0.51]])
     slab = Polytope(Polytope.box([0, 0, 0], [1, 1, 0.5]).planes[[5]]).clipped(*(flat_box + [[-0.1], [0.1]]))
-    slab_part = dataclasses.replace(open_part, polytope=slab.without_redundant())
-    assert close_open_sides(slab_part, flat_box + [[-0.1], [0.1]], flat_box, min_width=0.05) is None
-    assert close_open_sides(open_part, bounds, points_box, min_width=0.05).polytope.volume == pytest.approx(0.42)
+    assert close_open_sides(slab.without_redundant(), flat_box + [[-0.1], [0.1]], flat_box, min_width=0.05) is None
+    assert close_open_sides(open_part, bounds, points_box, min_width=0.05).volume == pytest.approx(0.42)
 
 
 def test_big_clouds_are_downsampled_and_the_run_says_so(bracket):
@@ -197,18 +196,18 @@ def test_big_clouds_are_downsampled_and_the_run_says_so(bracket):
         Config(max_points=10)
 
 
-def test_the_active_solvers_scope_decides_whole_object_or_per_cluster():
-    from polysim.pipeline import object_scope
-
+def test_the_scope_decides_whole_object_or_per_cluster():
     solid, cloud = scan("t_shape", seed=0, n=8000)
     exact = Config(solver="exact")
-    assert object_scope(Config(), 100) and not object_scope(Config().with_stage("evolve", scope="cluster"), 3)
-    assert object_scope(exact, 24) and not object_scope(exact, 25)  # "auto": the object up to 24 planes
-    assert not object_scope(exact.with_stage("exact", scope="cluster"), 3)
-    assert object_scope(Config(solver="ea").with_stage("exact", scope="cluster"), 3)  # not the active solver
+    assert Config().object_scope(100) and not Config(scope="cluster").object_scope(3)  # the EA: "object"
+    assert exact.object_scope(24) and not exact.object_scope(25)  # exact: "auto", the object up to 24 planes
+    assert not Config(solver="exact", scope="cluster").object_scope(3)
+    assert Config(scope="object", max_object_planes=0).object_scope(500)
+    with pytest.raises(PolysimError, match="scope"):
+        Config(scope="everything")
     whole = reconstruct(cloud, exact, seed=0)
     assert "clustering" not in whole.timings and whole.clusters.count == 1
-    split = reconstruct(cloud, exact.with_stage("exact", max_object_planes=0), seed=0)  # auto -> clusters
+    split = reconstruct(cloud, dataclasses.replace(exact, max_object_planes=0), seed=0)  # auto -> clusters
     assert "clustering" in split.timings and split.clusters.method != "object"
     assert {p.cluster for p in split.polytopes} != {-1}
     for result in (whole, split):

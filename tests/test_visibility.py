@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from structured_fixtures import structured as solid
 
-from polysim.stages.clustering.visibility import (alpha_triangles, approximate_surface, pair_visibility,
-                                           past_creases, plane_frame, view_points,
-                                           visibility_matrix)
+from polysim.geometry.frames import plane_basis
+from polysim.stages.clustering.visibility import (alpha_triangles, approximate_surface, pair_visibility, past_creases,
+                                                  view_points, visibility_matrix)
 from polysim.evaluation.shapes import get_solid
 from polysim.stages.structure import CREASE, StructuredCloud
 
@@ -131,10 +131,10 @@ def test_alpha_shape_keeps_holes_and_drops_long_triangles():
     assert len(alpha_triangles(g[:5], radius=10.0)) == 0  # collinear points: no triangles
 
 
-def test_plane_frame_is_orthonormal():
+def test_plane_basis_is_orthonormal():
     n = np.array([0.3, -0.5, 0.81])
     n /= np.linalg.norm(n)
-    f = plane_frame(n)
+    f = plane_basis(n)
     assert np.allclose(f @ f.T, np.eye(2)) and np.allclose(f @ n, 0)
 
 

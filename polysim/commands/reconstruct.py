@@ -66,8 +66,7 @@ def build_config(args: argparse.Namespace):
     if args.solver:
         config = dataclasses.replace(config, solver=args.solver)
     if args.clustering:  # per-cluster solves, whichever solver
-        config = config.with_stage("clustering", method=args.clustering)
-        config = config.with_stage("evolve", scope="cluster").with_stage("exact", scope="cluster")
+        config = dataclasses.replace(config.with_stage("clustering", method=args.clustering), scope="cluster")
     if getattr(args, "time_limit", None) is not None:
         config = dataclasses.replace(config, time_limit=args.time_limit)
     return config

@@ -22,6 +22,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from polysim.errors import PolysimError
+from polysim.geometry.frames import box_planes
 
 #: Vertices closer than this fraction of the polytope's bbox diagonal are one vertex.
 MERGE_TOLERANCE = 1e-7
@@ -76,7 +77,7 @@ class Polytope:
     @classmethod
     def box(cls, lo: np.ndarray, hi: np.ndarray) -> "Polytope":
         """The axis-aligned box ``lo <= x <= hi`` (six planes: -x, +x, -y, +y, -z, +z)."""
-        return cls(_box_planes(lo, hi))
+        return cls(box_planes(lo, hi))
 
     @classmethod
     def from_points(cls, points: np.ndarray) -> "Polytope":
@@ -342,7 +343,7 @@ class Polytope:
 
     def clipped(self, lo: np.ndarray, hi: np.ndarray) -> "Polytope":
         """Intersection with the box ``lo <= x <= hi`` (box planes appended after the own ones)."""
-        return Polytope(np.vstack([self.planes, _box_planes(lo, hi)]))
+        return Polytope(np.vstack([self.planes, box_planes(lo, hi)]))
 
     def intersection(self, other: "Polytope") -> "Polytope":
         """The intersection of two polytopes (planes of both, this one's first)."""
@@ -473,19 +474,6 @@ def _inscribed_ball(normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         if res.status == 0 and res.x is not None:
             return np.asarray(res.x, dtype=np.float64)
     raise PolysimError(f"polytope: inscribed-ball LP failed on {len(offsets)} planes ({res.message})")
-
-
-def _box_planes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    lo = np.asarray(lo, dtype=np.float64).reshape(3)
-    hi = np.asarray(hi, dtype=np.float64).reshape(3)
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
-        raise PolysimError(f"polytope: box needs finite lo < hi, got {lo.tolist()} and {hi.tolist()}")
-    eye = np.eye(3)
-    rows = []
-    for a in range(3):
-        rows.append(np.r_[-eye[a], -lo[a]])
-        rows.append(np.r_[eye[a], hi[a]])
-    return np.array(rows)
 
 
 def _components(points: np.ndarray, radius: float) -> np.ndarray:

@@ -68,6 +68,7 @@ def load(
     random_state: int | np.random.Generator | None = 0,
     normals: str = "auto",
     k: int = 16,
+    config: NormalConfig | None = None,
 ) -> PointCloud:
     """Read a point cloud or mesh file into a ``PointCloud`` named after the file stem.
 
@@ -77,6 +78,7 @@ def load(
         random_state: seed or Generator for mesh sampling; the same seed gives the same cloud.
         normals: normals policy, one of ``NORMAL_MODES`` (see the module docstring).
         k: neighbours for normal estimation and orientation (count).
+        config: every setting of normal estimation and orientation (default ``NormalConfig(k=k)``).
     Raises:
         PolysimError: for every bad input, with a one-line message naming the file and the problem.
     """
@@ -99,7 +101,7 @@ def load(
         raw = _sample(path, raw, n_samples, random_state, meta)
         mode = "keep" if normals == "auto" else normals  # the (volume-oriented) winding is trusted
     points, file_normals, labels = _valid_rows(path, raw)
-    oriented, how = _normals(points, file_normals, mode, k)
+    oriented, how = _normals(points, file_normals, mode, config or NormalConfig(k=k))
     meta["normals"] = how
     equations = None
     if raw.plane_params is not None:
@@ -108,7 +110,8 @@ def load(
     return PointCloud(points, oriented, labels, equations, path.stem, meta)
 
 
-def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16) -> PointCloud:
+def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16,
+                  config: NormalConfig | None = None) -> PointCloud:
     """An in-memory cloud checked and oriented exactly as ``load`` treats a file's points.
 
     The same checks (finite rows, at least 4 points, not coincident, collinear or flat) and the same
@@ -119,7 +122,7 @@ def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16) -> P
     if normals not in NORMAL_MODES:
         raise PolysimError(f"{cloud.name}: unknown normals mode {normals!r}; valid: {', '.join(NORMAL_MODES)}")
     points, file_normals, labels = _valid_rows(cloud.name, RawCloud(cloud.points, cloud.normals, cloud.plane_labels))
-    oriented, how = _normals(points, file_normals, normals, k)
+    oriented, how = _normals(points, file_normals, normals, config or NormalConfig(k=k))
     return PointCloud(points, oriented, labels, cloud.plane_equations, cloud.name, {**cloud.meta, "normals": how})
 
 
@@ -202,9 +205,9 @@ def _valid_rows(path: Path | str, raw: RawCloud) -> tuple[np.ndarray, np.ndarray
     return points, raw.normals, raw.plane_labels
 
 
-def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str, k: int) -> tuple[np.ndarray, str]:
+def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
+             config: NormalConfig) -> tuple[np.ndarray, str]:
     """Unit outward normals per the policy in the module docstring, and what was done."""
-    config = NormalConfig(k=k)
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals

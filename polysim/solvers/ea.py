@@ -35,14 +35,13 @@ from typing import Sequence
 
 import numpy as np
 
-from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
+from polysim.solvers.problem import ClusterProblem, PolytopeCandidate, Solver
 from polysim.util.deadline import Deadline
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import Polytope
+from polysim.geometry.vertices import polytope_of
 from polysim.stages.volume import grid_for, grid_nodes
 
-#: What the pipeline may hand the EA: the whole object or one cluster per problem.
-SCOPES = ("object", "cluster")
 #: A polytope: sorted tuple of (plane id, sign) pairs.
 Key = tuple[tuple[int, int], ...]
 #: An individual: a tuple of polytope keys (order matters for crossover).
@@ -76,9 +75,6 @@ class EvolveConfig:
             F_p and its F_g reach this value (authors: F_p == 1); also the F_p up to which a new
             random polytope is closed with seed-side planes (``_Operators._close``).
         min_voxels: a polytope with fewer voxel nodes than this is empty and never created.
-        scope: what the pipeline hands this solver (``polysim.pipeline.object_scope``): "object"
-            (default: the whole object, every plane, one problem) or "cluster" (one problem per
-            weakly convex cluster, as the paper). Same values as ``ExactConfig.scope``.
     """
 
     population: int = 50
@@ -98,11 +94,8 @@ class EvolveConfig:
     max_points: int = 2000
     accept_score: float = 0.99
     min_voxels: int = 4
-    scope: str = "object"
 
     def __post_init__(self) -> None:
-        if self.scope not in SCOPES:
-            raise PolysimError(f"evolve: scope must be one of {', '.join(SCOPES)}, got {self.scope!r}")
         if self.population < 2 or self.tournament < 1 or self.max_polytopes < 1:
             raise PolysimError("evolve: population >= 2, tournament >= 1 and max_polytopes >= 1 required")
         if not (1 <= self.min_planes <= self.max_planes):
@@ -507,52 +500,6 @@ def polish(fit: ClusterFitness, individual: Individual, deadline: Deadline | Non
     return best
 
 
-def polytope_of(planes: np.ndarray, key: Key, bounds: np.ndarray, interior: np.ndarray | None = None) -> Polytope:
-    """The polytope of oriented plane ids clipped to ``bounds`` (the box the EA scores it in),
-    reduced to its facet planes, with its mesh checked (see :func:`checked_polytope`)."""
-    rows = np.array([planes[p] * s for p, s in key], dtype=np.float64)
-    return checked_polytope(Polytope(rows).clipped(bounds[0], bounds[1]), interior)
-
-
-def qhull_vertices(planes: np.ndarray, interior: np.ndarray | None = None) -> np.ndarray | None:
-    """Vertices of ``{x : n·x <= d}`` by Qhull's half-space intersection around ``interior``
-    (default: a Chebyshev centre from a plain LP); None when there is no interior or Qhull fails.
-    A second, independent vertex enumeration to cross-check pycddlib with."""
-    from scipy.optimize import linprog
-    from scipy.spatial import HalfspaceIntersection, QhullError
-
-    n, d = planes[:, :3], planes[:, 3]
-    if interior is None:  # max r s.t. n·x + r <= d
-        res = linprog([0, 0, 0, -1], A_ub=np.hstack([n, np.ones((len(n), 1))]), b_ub=d,
-                      bounds=[(None, None)] * 3 + [(0, None)], method="highs-ds")
-        if res.status != 0 or not res.x[3] > 0:
-            return None
-        interior = res.x[:3]
-    try:
-        return HalfspaceIntersection(np.hstack([n, -d[:, None]]), np.asarray(interior, dtype=np.float64)).intersections
-    except QhullError:
-        return None
-
-
-def checked_polytope(poly: Polytope, interior: np.ndarray | None = None) -> Polytope:
-    """``poly`` reduced to its facet planes; when pycddlib/HiGHS fail on a near-degenerate plane
-    set, the same solid rebuilt from :func:`qhull_vertices`. Raises PolysimError when both fail."""
-    try:
-        if poly.is_empty:
-            return poly
-        reduced = poly.without_redundant()
-        reduced.mesh()
-        return reduced
-    except PolysimError:
-        pass
-    verts = qhull_vertices(np.asarray(poly.planes), interior)
-    if verts is None:
-        raise PolysimError(f"cannot enumerate the vertices of a {len(poly.planes)}-plane polytope")
-    hull = Polytope.from_points(verts)
-    hull.mesh()
-    return hull
-
-
 def _candidates(fit: ClusterFitness, individual: Individual) -> list[PolytopeCandidate]:
     out = []
     planes = np.asarray(fit.problem.planes, dtype=np.float64)
@@ -572,3 +519,7 @@ def _candidates(fit: ClusterFitness, individual: Individual) -> list[PolytopeCan
             cluster=int(fit.problem.index),
         ))
     return out
+
+
+#: The EA behind the solver seam: settings ``Config.evolve``, the whole object by default.
+SOLVER = Solver(solve=evolve_cluster, settings="evolve", scope="object")

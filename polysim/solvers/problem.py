@@ -1,18 +1,27 @@
-"""What a polytope solver returns for a cluster: candidate polytopes bounded by fitted planes."""
+"""The solver seam's data: a ``ClusterProblem`` in (built by :func:`build_problems`), ``PolytopeCandidate``s out."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from polysim.geometry.polytope import Polytope
-from polysim.stages.volume import TargetVolume
+from polysim.stages.volume import TargetVolume, VolumeConfig, build_target_volume
+
+#: The box every polytope is clipped to is the points' bounding box grown by this fraction of the
+#: object's diagonal (``Config.margin``'s default).
+MARGIN = 0.05
+#: ``scope="auto"`` solves the whole object as one problem up to this many planes, else one problem
+#: per cluster (``Config.max_object_planes``'s default).
+MAX_OBJECT_PLANES = 24
 
 
 @dataclass(frozen=True)
 class PolytopeCandidate:
-    """One convex part proposed by a solver (the EA in ``evolve`` or the exact one in ``exact``).
+    """One convex part proposed by a solver (``polysim.solvers``).
 
     Attributes:
         plane_ids: indices into ``Planes.equations`` of the planes bounding the part.
@@ -56,3 +65,59 @@ class ClusterProblem:
     volume: "TargetVolume"
     epsilon: float
     bounds: np.ndarray
+
+
+@dataclass(frozen=True)
+class Solver:
+    """One entry of ``polysim.solvers.SOLVERS``: how the pipeline runs a solver.
+
+    Attributes:
+        solve: ``solve(problem, settings, rng, progress, deadline) -> list[PolytopeCandidate]``;
+            ``settings`` is the ``Config`` field named by ``settings`` (None when it has none), the
+            deadline is the run's remaining time limit (``polysim.util.deadline.Deadline`` or None).
+        settings: the name of the ``Config`` field holding this solver's settings, or None.
+        scope: the solver's default ``Config.scope``: "object", "cluster" or "auto".
+        seeded: False when the result is the same for every seed (the run then draws from seed 0).
+    """
+
+    solve: Callable[..., list[PolytopeCandidate]]
+    settings: str | None
+    scope: str
+    seeded: bool = True
+
+    def run(self, problem: ClusterProblem, config: Any, rng: np.random.Generator, progress=None,
+            deadline=None) -> list[PolytopeCandidate]:
+        """Candidates for ``problem`` with this solver's settings taken from the pipeline ``config``."""
+        settings = getattr(config, self.settings) if self.settings else None
+        return self.solve(problem, settings, rng, progress, deadline)
+
+
+def build_problems(structured, planes: np.ndarray, groups: Iterable[tuple[int, np.ndarray, np.ndarray]],
+                   volume: VolumeConfig, margin: float, diagonal: float,
+                   extra: tuple[np.ndarray, np.ndarray] | None = None) -> list[ClusterProblem]:
+    """One solver input per group ``(index, point mask, plane ids)`` of the structured cloud.
+
+    The clipping box is the structured points' box grown by ``margin × diagonal``; the target volume
+    is shared (``volume.source == "object"``, built with ``extra`` oriented samples too) or built per
+    group. Groups without points or planes are skipped.
+    """
+    pts, nrm = structured.points, structured.normals
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    grow = margin * diagonal
+    bounds = np.stack([lo - grow, hi + grow])
+    shared = None
+    if volume.source == "object":
+        more = (pts, nrm) if extra is None else (np.vstack([pts, extra[0]]), np.vstack([nrm, extra[1]]))
+        shared = build_target_volume(*more, volume, scale=diagonal)
+    problems = []
+    for index, mask, plane_ids in groups:
+        if not mask.any() or len(plane_ids) == 0:
+            continue
+        target = shared
+        if target is None:
+            target = build_target_volume(pts[mask], nrm[mask], volume, scale=diagonal)
+        problems.append(ClusterProblem(
+            index=index, points=pts[mask], normals=nrm[mask], plane_ids=np.asarray(plane_ids), planes=planes,
+            adjacency=structured.adjacency, volume=target, epsilon=float(structured.epsilon), bounds=bounds,
+        ))
+    return problems

@@ -23,7 +23,8 @@ from scipy.spatial import cKDTree
 from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError
 from polysim.io.normals import knn
-from polysim.stages.planes import Planes, occupied_cells, plane_basis, residuals, robust_sigma
+from polysim.geometry.frames import plane_basis
+from polysim.stages.planes import Planes, occupied_cells, residuals, robust_sigma
 
 PLANAR, CREASE, CORNER = 0, 1, 2
 

@@ -21,6 +21,7 @@ from functools import lru_cache
 import numpy as np
 
 from polysim.solvers.problem import ClusterProblem
+from polysim.geometry.frames import box_planes
 from polysim.util.progress import Progress
 from polysim.solvers.exact.config import ExactConfig
 from polysim.solvers.exact.labelling import cell_is_inside
@@ -93,13 +94,6 @@ class Arrangement:
 
 
 # ---------------------------------------------------------------------- cell geometry
-def box_constraints(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(6, 4) the box planes in the order -x, +x, -y, +y, -z, +z (outward normals)."""
-    eye = np.eye(3)
-    return np.array([np.r_[sgn * eye[a], sgn * (hi[a] if sgn > 0 else lo[a])]
-                     for a in range(3) for sgn in (-1.0, 1.0)])
-
-
 def box_cell(lo: np.ndarray, hi: np.ndarray, n_constraints: int) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and incidence of the box ``[lo, hi]`` among ``n_constraints`` constraints."""
     corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
@@ -266,7 +260,7 @@ def build_arrangement(problem: ClusterProblem, config: ExactConfig,
     lo, hi = np.asarray(problem.bounds, dtype=np.float64)
     plane_ids = arrangement_planes(problem, config)
     planes = np.asarray(problem.planes, dtype=np.float64)[plane_ids].reshape(-1, 4)
-    constraints = np.vstack([box_constraints(lo, hi), planes])
+    constraints = np.vstack([box_planes(lo, hi), planes])
     diag = float(np.linalg.norm(hi - lo))
     pts = np.asarray(problem.points, dtype=np.float64).reshape(-1, 3)
     nrm = np.asarray(problem.normals, dtype=np.float64).reshape(-1, 3)

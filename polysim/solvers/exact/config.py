@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 from polysim.errors import PolysimError
 
-SCOPES = ("auto", "cluster", "object")
 TIE_BREAKS = ("min_overlap", "max_volume")
 
 
@@ -17,12 +16,6 @@ class ExactConfig:
     inside volume, so scaling or moving the input changes no decision.
 
     Attributes:
-        scope: which problems the pipeline should hand to the solver. ``"cluster"``: one problem per
-            cluster (the paper's clusters keep each arrangement small); ``"object"``: a single
-            whole-object problem (``index = -1``, all planes, all points); ``"auto"``: ``"object"``
-            when the object has at most ``max_object_planes`` planes, else ``"cluster"``. Read it
-            through :meth:`use_object_scope`.
-        max_object_planes: plane count up to which ``scope="auto"`` solves the whole object (count).
         neighbour_planes: in a cluster problem, also cut by the planes adjacent (in G_N) to the
             cluster's planes, so a part can be closed by a neighbouring cluster's plane (bool).
         surface_band: half-width of the band around the target surface where a sample counts as on
@@ -54,8 +47,6 @@ class ExactConfig:
             the union, so overlap costs nothing downstream.
     """
 
-    scope: str = "auto"
-    max_object_planes: int = 24
     neighbour_planes: bool = True
     surface_band: float = 0.5
     min_cell_volume: float = 1e-6
@@ -71,8 +62,6 @@ class ExactConfig:
     tie_break: str = "max_volume"
 
     def __post_init__(self) -> None:
-        if self.scope not in SCOPES:
-            raise PolysimError(f"exact.scope must be one of {', '.join(SCOPES)}, got {self.scope!r}")
         if self.tie_break not in TIE_BREAKS:
             raise PolysimError(f"exact.tie_break must be one of {', '.join(TIE_BREAKS)}, got {self.tie_break!r}")
         checks = {
@@ -86,14 +75,7 @@ class ExactConfig:
             "max_outside": 0.0 <= self.max_outside < 1.0,
             "negligible_volume": self.negligible_volume > 0.0,
             "time_limit": self.time_limit > 0.0,
-            "max_object_planes": self.max_object_planes >= 0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
             raise PolysimError(f"exact config: invalid value for {', '.join(bad)}")
-
-    def use_object_scope(self, n_planes: int) -> bool:
-        """True when the pipeline should solve the whole object at once (one problem, index -1)."""
-        if self.scope == "auto":
-            return int(n_planes) <= self.max_object_planes
-        return self.scope == "object"

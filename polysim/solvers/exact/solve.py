@@ -13,24 +13,28 @@ not used, so the result is the same for any seed.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
+from polysim.solvers.problem import ClusterProblem, PolytopeCandidate, Solver
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import Polytope
+from polysim.geometry.frames import box_planes
+from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
-from polysim.solvers.exact.arrangement import (N_BOX, ON_PLANE, Arrangement, arrangement_planes, box_cell, box_constraints,
+from polysim.solvers.exact.arrangement import (N_BOX, ON_PLANE, Arrangement, arrangement_planes, box_cell,
                           build_arrangement, clip, facet_basis, quadrature, surface_band, tetrahedra)
 from polysim.solvers.exact.candidates import Candidate, generate_candidates
-from polysim.solvers.exact.config import SCOPES, TIE_BREAKS, ExactConfig
+from polysim.solvers.exact.config import TIE_BREAKS, ExactConfig
 from polysim.solvers.exact.labelling import Labels, label_cells
 from polysim.solvers.exact.selection import Selection, select_cover
 
-__all__ = ["ExactConfig", "ExactResult", "SCOPES", "TIE_BREAKS", "merge_problems", "solve_cluster", "solve_detailed"]
+__all__ = ["SOLVER", "ExactConfig", "ExactResult", "TIE_BREAKS", "merge_problems", "solve", "solve_cluster",
+           "solve_detailed"]
 
 #: A face of a part carrying less than this fraction of the part's squared diagonal is no facet.
 MIN_FACET_AREA = 1e-10
@@ -87,6 +91,22 @@ def solve_cluster(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
     ``rng`` is unused (deterministic solver; kept for the shared solver signature).
     """
     return solve_detailed(problem, config, progress).parts
+
+
+def solve(problem: ClusterProblem, config: ExactConfig, rng: np.random.Generator | None = None,
+          progress: Progress | None = None, deadline: Deadline | None = None) -> list[PolytopeCandidate]:
+    """:func:`solve_cluster` within ``deadline``: the integer program gets what is left of the run's
+    budget (its own ``config.time_limit`` caps it further); the arrangement cannot stop early, so an
+    overrun is still reported through the deadline."""
+    capped = deadline is not None and deadline.remaining() < config.time_limit
+    if capped:  # the integer program needs a positive limit
+        config = dataclasses.replace(config, time_limit=max(deadline.remaining(), 1e-3))
+    result = solve_detailed(problem, config, progress)
+    if capped and result.selection is not None and result.selection.method != "milp":
+        deadline.hit = True  # the cover is the MILP's best at the limit (or the greedy one)
+    if deadline is not None:
+        deadline.expired()
+    return result.parts
 
 
 def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
@@ -216,7 +236,7 @@ def _convex_shortcut(problem: ClusterProblem, config: ExactConfig) -> PolytopeCa
     depth = np.min(planes[:, 3][None, :] - pts @ planes[:, :3].T, axis=1)  # polytope signed distance
     if np.mean(np.abs(depth) <= problem.epsilon) < CONVEX_POINTS:
         return None
-    constraints = np.vstack([box_constraints(lo, hi), planes])
+    constraints = np.vstack([box_planes(lo, hi), planes])
     arr = Arrangement(constraints=constraints, plane_ids=ids, cells=(), bsp_leaves=0, budget_hit=False,
                       tolerance=ON_PLANE * float(np.linalg.norm(hi - lo)))
     everything = Candidate(planes=np.arange(len(ids)), signs=np.ones(len(ids), dtype=np.int8),
@@ -256,3 +276,8 @@ def _part(problem: ClusterProblem, arr: Arrangement, cand: Candidate, config: Ex
     score = float(weights[inside].sum() / weights.sum()) if weights.sum() > 0 else 0.0
     return PolytopeCandidate(plane_ids=tuple(int(i) for i in ids), signs=tuple(int(s) for s in sign_of[fitted]),
                              polytope=Polytope(planes), score=score, cluster=int(problem.index))
+
+
+#: The exact solver behind the solver seam: settings ``Config.exact``, the whole object up to
+#: ``Config.max_object_planes`` planes by default, the same parts for every seed.
+SOLVER = Solver(solve=solve, settings="exact", scope="auto", seeded=False)

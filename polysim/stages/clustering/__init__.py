@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from polysim.errors import PolysimError
+from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES
+from polysim.stages.volume import VolumeConfig
 
 if TYPE_CHECKING:
     from polysim.util.progress import Progress
@@ -139,7 +141,8 @@ def canonical_labels(labels: np.ndarray) -> np.ndarray:
 
 def cluster(structured: "StructuredCloud", planes: np.ndarray, config: ClusterConfig = ClusterConfig(),
             random_state: int | np.random.Generator | None = 0,
-            progress: "Progress | None" = None) -> Clusters:
+            progress: "Progress | None" = None, *, volume: VolumeConfig = VolumeConfig(),
+            margin: float = MARGIN, max_object_planes: int = MAX_OBJECT_PLANES) -> Clusters:
     """Partition O_s into weakly convex clusters with parts, LoS or WCSEG (``config.method``).
 
     Args:
@@ -148,8 +151,10 @@ def cluster(structured: "StructuredCloud", planes: np.ndarray, config: ClusterCo
         config: method and parameters.
         random_state: seed or Generator for resampling starts, Lanczos start and k-means.
         progress: optional reporter; records clustering.affinity / .eigen / .k_search (LoS) or
-            clustering.oversegment / .visibility / .merge (WCSEG) or clustering.volume / .solve /
-            .assign (parts) timings.
+            clustering.oversegment / .visibility / .merge (WCSEG) or clustering.split / .volume /
+            .solve / .assign (parts) timings.
+        volume, margin, max_object_planes: the pipeline's (``Config``); only ``parts`` uses them,
+            to build the solver problems the pipeline would.
 
     Returns:
         Clusters with a label for every structured point and each cluster's plane set.
@@ -182,7 +187,8 @@ def cluster(structured: "StructuredCloud", planes: np.ndarray, config: ClusterCo
     else:
         from polysim.stages.clustering.parts import parts_clustering
 
-        labels = parts_clustering(structured, planes, config, rng, progress).labels
+        labels = parts_clustering(structured, planes, config, rng, progress, volume, margin,
+                                  max_object_planes).labels
     labels = canonical_labels(labels)
     count = int(labels.max()) + 1
     return Clusters(labels, plane_sets(structured, labels, count), config.method)

@@ -12,8 +12,8 @@ The exact solver (``polysim.solvers.exact``: plane arrangement, inside cells, mi
 parts from the planes and the target volume instead, deterministically and in well under a second
 for a test solid; every structured point then joins the part whose boundary it lies on. Each cluster
 is therefore the boundary of one convex polytope: convex, the strongest form of weakly convex.
-Objects with more planes than ``ExactConfig.max_object_planes`` are first split by WCSEG and solved
-per cluster, as the pipeline's ``exact.scope="auto"`` does.
+Objects with more planes than ``Config.max_object_planes`` are first split by WCSEG and solved
+per cluster, as the pipeline's ``scope="auto"`` does.
 """
 
 from __future__ import annotations
@@ -22,17 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from polysim.solvers.problem import ClusterProblem
-from polysim.solvers.exact import ExactConfig, solve_cluster
 from polysim.errors import PolysimError
-from polysim.util.progress import Progress
-from polysim.stages.structure import StructuredCloud
-from polysim.stages.volume import VolumeConfig, build_target_volume
+from polysim.solvers.exact import ExactConfig, solve_cluster
+from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES, build_problems
 from polysim.stages.clustering import ClusterConfig, cluster
-
-#: The problem box is the points' bounding box grown by this fraction of the diagonal (the
-#: pipeline's ``Config.margin``).
-MARGIN = 0.05
+from polysim.stages.structure import StructuredCloud
+from polysim.stages.volume import VolumeConfig
+from polysim.util.progress import Progress
 
 
 @dataclass(frozen=True)
@@ -52,29 +48,27 @@ class PartsResult:
 
 
 def parts_clustering(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig,
-                     rng: np.random.Generator, progress: Progress | None = None) -> PartsResult:
+                     rng: np.random.Generator, progress: Progress | None = None,
+                     volume: VolumeConfig = VolumeConfig(), margin: float = MARGIN,
+                     max_object_planes: int = MAX_OBJECT_PLANES) -> PartsResult:
     """Parts clustering of O_s (see module doc); stages timed as clustering.volume/.solve/.assign.
-    ``config`` is taken for the shared signature of the methods: none of its settings apply."""
+    ``config`` is taken for the shared signature of the methods: none of its settings apply;
+    ``volume``, ``margin`` and ``max_object_planes`` are the pipeline's (``Config``), so the problems
+    are the ones it would build: the whole object up to that many planes, else WCSEG clusters."""
     progress = progress or Progress(quiet=True)
-    pts, nrm = structured.points, structured.normals
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    diag = float(np.linalg.norm(hi - lo))
-    bounds = np.stack([lo - MARGIN * diag, hi + MARGIN * diag])
+    pts = structured.points
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
     exact = ExactConfig(tie_break="min_overlap")  # parts that only touch share few surface points
-    with progress.stage("clustering.volume"):
-        volume = build_target_volume(pts, nrm, VolumeConfig(), scale=diag)
-    with progress.stage("clustering.solve"):
-        if exact.use_object_scope(len(planes)):
-            groups = [(-1, np.ones(len(pts), dtype=bool), np.arange(len(planes), dtype=np.int64))]
-        else:
+    if len(planes) <= max_object_planes:
+        groups = [(-1, np.ones(len(pts), dtype=bool), np.arange(len(planes), dtype=np.int64))]
+    else:
+        with progress.stage("clustering.split"):
             split = cluster(structured, planes, ClusterConfig(method="wcseg"), rng)
-            groups = [(c, split.labels == c, split.plane_sets[c]) for c in range(split.count)]
-        parts = []
-        for index, mask, plane_ids in groups:
-            problem = ClusterProblem(index=index, points=pts[mask], normals=nrm[mask], plane_ids=plane_ids,
-                                     planes=planes, adjacency=structured.adjacency, volume=volume,
-                                     epsilon=float(structured.epsilon), bounds=bounds)
-            parts += solve_cluster(problem, exact)
+        groups = [(c, split.labels == c, split.plane_sets[c]) for c in range(split.count)]
+    with progress.stage("clustering.volume"):
+        problems = build_problems(structured, planes, groups, volume, margin, diag)
+    with progress.stage("clustering.solve"):
+        parts = [part for problem in problems for part in solve_cluster(problem, exact)]
     if not parts:
         raise PolysimError("clustering: the exact solver found no part to cluster by")
     with progress.stage("clustering.assign"):

@@ -33,6 +33,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
+from polysim.geometry.frames import plane_basis
 from polysim.stages.structure import StructuredCloud
 
 #: Longest trim of an overshooting segment end, in margins (a 6° segment over a ε overshoot).
@@ -40,14 +41,6 @@ TRIM_CAP = 10.0
 
 #: Pairs per vectorised batch in ``visibility_matrix`` (bounds memory to ~100 MB).
 PAIR_BATCH = 1 << 19
-
-
-def plane_frame(normal: np.ndarray) -> np.ndarray:
-    """(2, 3) orthonormal in-plane axes u, v of a plane with unit ``normal``."""
-    helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
-    u = np.cross(normal, helper)
-    u /= np.linalg.norm(u)
-    return np.stack([u, np.cross(normal, u)])
 
 
 def alpha_triangles(xy: np.ndarray, radius: float) -> np.ndarray:
@@ -184,7 +177,7 @@ def approximate_surface(structured: StructuredCloud, planes: np.ndarray,
         idx = np.flatnonzero((structured.plane_ids == j).any(axis=1) & keep)
         if len(idx) < 3:
             continue
-        xy = points[idx] @ plane_frame(planes[j, :3]).T
+        xy = points[idx] @ plane_basis(planes[j, :3]).T
         spacing = float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
         tri = alpha_triangles(xy, radius * spacing)
         faces.append(idx[tri])

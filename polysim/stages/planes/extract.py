@@ -31,6 +31,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from polysim.geometry.cloud import PointCloud
+from polysim.geometry.frames import plane_basis
 from polysim.errors import PolysimError
 from polysim.io.normals import estimate_normals, knn, orient_normals, unit_vectors
 
@@ -168,15 +169,6 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     w, v = np.linalg.eigh(q.T @ q)
     n = v[:, 0]
     return n, float(n @ c)
-
-
-def plane_basis(normal: np.ndarray) -> np.ndarray:
-    """(2, 3) orthonormal in-plane axes u, v for a unit ``normal``, chosen deterministically."""
-    axis = np.zeros(3)
-    axis[int(np.argmin(np.abs(normal)))] = 1.0
-    u = np.cross(normal, axis)
-    u /= np.linalg.norm(u)
-    return np.stack([u, np.cross(normal, u)])
 
 
 def local_pca(points: np.ndarray, idx: np.ndarray,
