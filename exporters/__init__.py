@@ -1,48 +1,66 @@
 """Convex parts -> simulator assets: MuJoCo MJCF, URDF and glTF (.glb) collision sets.
 
-Depends on geometry only (numpy, trimesh, manifold3d, lxml), never on polysim's reconstruction
-stages, so parts from any decomposition (V-HACD, CoACD, hand-made) can be exported::
+Depends on geometry only (numpy, trimesh, manifold3d, lxml and ``polysim.geometry``/``polysim.io``
+readers), never on polysim's reconstruction stages, so parts from any decomposition (V-HACD, CoACD,
+hand-made) can be exported::
 
     from exporters import export, read_parts, ExportOptions
     export(read_parts("link2_vhacd.obj"), "out/", "link2", options=ExportOptions(mass=1.2))
+
+A format is one module of this package named after it, exposing ``PART_FILES`` (whether it refers
+to the shared ``assets/<name>_partNN`` mesh files), ``planned(base, outdir, options)`` (the files it
+will write) and ``write(prepared, outdir, options)``; ``FORMATS`` below lists them, in writing order.
 """
 
 from __future__ import annotations
 
+from importlib import import_module
 from pathlib import Path
+from types import ModuleType
 from typing import Sequence
 
 import trimesh
 
 from polysim.errors import PolysimError
 
-from .common import ASSETS, Prepared, prepare
+from .common import ASSETS, Prepared, prepare, write_part_files
 from .files import check_writable, safe_name
-from .gltf import planned_gltf, write_gltf, write_prepared_gltf
 from .inertia import MassProperties, union_mass_properties, union_mesh
-from .mjcf import planned_mjcf, write_mjcf, write_prepared_mjcf
 from .options import ExportOptions
 from .parts import read_parts
-from .urdf import planned_urdf, visual_file, write_prepared_urdf, write_urdf
 
-FORMATS = ("mjcf", "urdf", "gltf")
+#: Format name -> its module (``exporters.<name>``), in the order they are written.
+FORMATS: dict[str, ModuleType] = {name: import_module(f"{__name__}.{name}") for name in ("mjcf", "urdf", "gltf")}
 
 __all__ = [
-    "ExportOptions", "FORMATS", "MassProperties", "export", "read_parts", "safe_name",
+    "ExportOptions", "FORMATS", "MassProperties", "export", "planned_files", "read_parts", "safe_name",
     "union_mass_properties", "union_mesh", "write_gltf", "write_mjcf", "write_urdf",
 ]
 
 
-def _planned(prep: Prepared, outdir: Path, formats: Sequence[str], options: ExportOptions) -> list[Path]:
-    paths: list[Path] = []
-    if "mjcf" in formats or "urdf" in formats:
-        paths += [outdir / a for a in prep.asset_files(options.mesh_format)]
-    if "mjcf" in formats:
-        paths += planned_mjcf(prep, outdir, options).values()
-    if "urdf" in formats:
-        paths += [*planned_urdf(prep, outdir, options).values(), outdir / visual_file(prep)]
-    if "gltf" in formats:
-        paths += planned_gltf(prep, outdir, options).values()
+def check_formats(formats: Sequence[str] | str) -> tuple[str, ...]:
+    """The requested formats (a sequence or a comma list) in writing order; PolysimError for unknown ones."""
+    if isinstance(formats, str):
+        formats = [f.strip() for f in formats.split(",") if f.strip()]
+    unknown = sorted(set(formats) - set(FORMATS))
+    if unknown or not formats:
+        raise PolysimError(f"unknown export format(s) {unknown or list(formats)}; choose from {', '.join(FORMATS)}")
+    return tuple(name for name in FORMATS if name in formats)
+
+
+def planned_files(outdir, name: str, formats: Sequence[str], options: ExportOptions = ExportOptions(),
+                  prepared: Prepared | None = None) -> list[Path]:
+    """Every file :func:`export` writes for ``name`` (before anything is written, to refuse
+    clobbering). Without ``prepared`` the part count is not known yet, so every existing part file
+    of that name counts."""
+    outdir = Path(outdir)
+    base = safe_name(name) if prepared is None else prepared.base
+    paths = [path for fmt in formats for path in FORMATS[fmt].planned(base, outdir, options)]
+    if any(FORMATS[fmt].PART_FILES for fmt in formats):
+        if prepared is None:
+            paths += sorted((outdir / ASSETS).glob(f"{base}_part*.{options.mesh_format}"))
+        else:
+            paths += [outdir / a for a in prepared.asset_files(options.mesh_format)]
     return paths
 
 
@@ -50,7 +68,7 @@ def export(
     parts: Sequence[trimesh.Trimesh],
     outdir,
     name: str,
-    formats: Sequence[str] = FORMATS,
+    formats: Sequence[str] | str = tuple(FORMATS),
     options: ExportOptions = ExportOptions(),
 ) -> dict[str, Path]:
     """Write the parts as every requested format into ``outdir``; return what was written.
@@ -59,21 +77,41 @@ def export(
     (``<name>.glb``) and ``"assets"`` (the mesh folder) for the formats asked for. Nothing is
     written when any output exists and ``options.overwrite`` is False (``PolysimError``).
     """
-    if isinstance(formats, str):
-        formats = [f.strip() for f in formats.split(",") if f.strip()]
-    unknown = sorted(set(formats) - set(FORMATS))
-    if unknown or not formats:
-        raise PolysimError(f"unknown export format(s) {unknown or formats}; choose from {', '.join(FORMATS)}")
+    formats = check_formats(formats)
     outdir = Path(outdir)
     prep = prepare(parts, name, options)
-    check_writable(_planned(prep, outdir, formats, options), options.overwrite)
+    check_writable(planned_files(outdir, name, formats, options, prep), options.overwrite)
+    shared = any(FORMATS[fmt].PART_FILES for fmt in formats)
+    if shared:
+        write_part_files(prep, outdir, options.mesh_format)
     written: dict[str, Path] = {}
-    if "mjcf" in formats:
-        written.update(write_prepared_mjcf(prep, outdir, options))
-    if "urdf" in formats:
-        written.update(write_prepared_urdf(prep, outdir, options, parts="mjcf" not in formats))
-    if "gltf" in formats:
-        written.update(write_prepared_gltf(prep, outdir, options))
-    if "mjcf" in formats or "urdf" in formats:
+    for fmt in formats:
+        written.update(FORMATS[fmt].write(prep, outdir, options))
+    if shared:
         written["assets"] = outdir / ASSETS
     return written
+
+
+def _one(fmt: str, parts, outdir, name: str, options: ExportOptions) -> dict[str, Path]:
+    written = export(parts, outdir, name, (fmt,), options)
+    written.pop("assets", None)
+    return written
+
+
+def write_mjcf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
+               options: ExportOptions = ExportOptions()) -> dict[str, Path]:
+    """Write ``<name>.xml``, ``scene.xml`` and ``assets/<name>_partNN.<fmt>``; returns
+    ``{"mjcf": object file, "mjcf_scene": scene file}``."""
+    return _one("mjcf", parts, outdir, name, options)
+
+
+def write_urdf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
+               options: ExportOptions = ExportOptions()) -> dict[str, Path]:
+    """Write ``<name>.urdf``, the part meshes and ``assets/<name>_visual.obj``; returns ``{"urdf": path}``."""
+    return _one("urdf", parts, outdir, name, options)
+
+
+def write_gltf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
+               options: ExportOptions = ExportOptions()) -> dict[str, Path]:
+    """Write ``<name>.glb``; returns ``{"gltf": path}``."""
+    return _one("gltf", parts, outdir, name, options)

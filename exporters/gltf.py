@@ -14,13 +14,11 @@ from __future__ import annotations
 import json
 import struct
 from pathlib import Path
-from typing import Sequence
-
 import numpy as np
 import trimesh
 
-from .common import Prepared, prepare
-from .files import atomic_write, check_writable
+from .common import Prepared
+from .files import atomic_write
 from .inertia import union_mesh
 from .options import ExportOptions
 
@@ -31,8 +29,13 @@ _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 _FLOAT, _UNSIGNED_INT = 5126, 5125
 
 
-def planned_gltf(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
-    return {"gltf": Path(outdir) / f"{prep.base}.glb"}
+#: The .glb embeds its meshes: no part files.
+PART_FILES = False
+
+
+def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:
+    """The file :func:`write` makes for the safe name ``base``."""
+    return [Path(outdir) / f"{base}.glb"]
 
 
 def _quat_xyzw(rot: np.ndarray) -> list[float]:
@@ -142,16 +145,8 @@ def read_glb_json(data: bytes) -> dict:
     return json.loads(data[20:20 + length].decode("utf-8"))
 
 
-def write_prepared_gltf(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
-    paths = planned_gltf(prep, outdir, options)
-    atomic_write(paths["gltf"], glb_bytes(*gltf_document(prep, options)))
-    return paths
-
-
-def write_gltf(
-    parts: Sequence[trimesh.Trimesh], outdir, name: str, options: ExportOptions = ExportOptions()
-) -> dict[str, Path]:
-    """Write ``<name>.glb`` into ``outdir``. Returns ``{"gltf": path}``."""
-    prep = prepare(parts, name, options)
-    check_writable(planned_gltf(prep, Path(outdir), options).values(), options.overwrite)
-    return write_prepared_gltf(prep, Path(outdir), options)
+def write(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
+    """Write ``<name>.glb``; returns ``{"gltf": path}``."""
+    path = Path(outdir) / f"{prep.base}.glb"
+    atomic_write(path, glb_bytes(*gltf_document(prep, options)))
+    return {"gltf": path}

@@ -8,19 +8,24 @@ so overlaps do not add mass; ``scene.xml`` includes the object above a floor wit
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
-
-import trimesh
 from lxml import etree
 
-from .common import ASSETS, Prepared, body_position, fmt_floats, prepare, write_part_files
-from .files import atomic_write, check_writable
+from .common import ASSETS, Prepared, body_position, fmt_floats
+from .files import atomic_write
 from .options import ExportOptions
 
 
-def planned_mjcf(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
-    outdir = Path(outdir)
-    return {"mjcf": outdir / f"{prep.base}.xml", "mjcf_scene": outdir / "scene.xml"}
+#: This format refers to the shared part files ``assets/<base>_partNN.<mesh_format>``.
+PART_FILES = True
+
+
+def _paths(base: str, outdir: Path) -> dict[str, Path]:
+    return {"mjcf": Path(outdir) / f"{base}.xml", "mjcf_scene": Path(outdir) / "scene.xml"}
+
+
+def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:
+    """The files :func:`write` makes for the safe name ``base`` (the part files aside)."""
+    return list(_paths(base, outdir).values())
 
 
 def _xml(root: etree._Element) -> bytes:
@@ -87,25 +92,10 @@ def scene_xml(prep: Prepared, object_file: str, options: ExportOptions) -> bytes
     return _xml(root)
 
 
-def write_prepared_mjcf(prep: Prepared, outdir: Path, options: ExportOptions,
-                        parts: bool = True) -> dict[str, Path]:
-    paths = planned_mjcf(prep, outdir, options)
-    if parts:  # export() writes the shared part files once
-        write_part_files(prep, outdir, options.mesh_format)
+def write(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
+    """Write ``<name>.xml`` and ``scene.xml`` (the part files are written once by ``export``);
+    returns ``{"mjcf": object file, "mjcf_scene": scene file}``."""
+    paths = _paths(prep.base, outdir)
     atomic_write(paths["mjcf"], object_xml(prep, options))
     atomic_write(paths["mjcf_scene"], scene_xml(prep, paths["mjcf"].name, options))
     return paths
-
-
-def write_mjcf(
-    parts: Sequence[trimesh.Trimesh], outdir, name: str, options: ExportOptions = ExportOptions()
-) -> dict[str, Path]:
-    """Write ``<name>.xml``, ``scene.xml`` and ``assets/<name>_partNN.<fmt>`` into ``outdir``.
-
-    Returns ``{"mjcf": object file, "mjcf_scene": scene file}``.
-    """
-    prep = prepare(parts, name, options)
-    outdir = Path(outdir)
-    check_writable([*planned_mjcf(prep, outdir, options).values(),
-                    *(outdir / a for a in prep.asset_files(options.mesh_format))], options.overwrite)
-    return write_prepared_mjcf(prep, outdir, options)

@@ -1,5 +1,5 @@
 """Read convex parts that came from elsewhere: OBJ objects/groups, GLB scenes, a folder of meshes,
-or polysim's ``.polytopes.json``. Every reader returns Z-up ``trimesh.Trimesh`` parts, each with
+or polysim's ``.polytopes.json`` (through the input readers of ``polysim.io``). Every reader returns Z-up ``trimesh.Trimesh`` parts, each with
 ``metadata["name"]``; glTF is Y-up by specification and is rotated back to Z-up."""
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import numpy as np
 import trimesh
 
 from polysim.errors import PolysimError
+from polysim.io import polytopes_json
+from polysim.io.mesh import read_gltf_scene, read_obj_objects
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 
@@ -29,45 +31,12 @@ def _split_components(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]
 
 
 def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
-    """One part per ``o``/``g`` block of an OBJ file (faces may use ``v/vt/vn``, negative indices
-    and polygons). Vertices shared through texture/normal seams are merged by position."""
-    vertices: list[list[str]] = []
-    blocks: list[tuple[str, list[list[int]]]] = []
-    name = Path(path).stem
-    for raw in Path(path).read_text(errors="replace").splitlines():
-        line = raw.strip()
-        if line.startswith("v "):
-            vertices.append(line.split()[1:4])
-        elif line.startswith("f "):
-            nv = len(vertices)
-            ids = [int(tok.split("/")[0]) for tok in line.split()[1:]]
-            ids = [i - 1 if i > 0 else nv + i for i in ids]
-            if not blocks:
-                blocks.append((name, []))
-            faces = blocks[-1][1]
-            faces.extend([ids[0], ids[k], ids[k + 1]] for k in range(1, len(ids) - 1))
-        elif line.startswith(("o ", "g ")) or line in ("o", "g"):
-            label = line[2:].strip() or name
-            if blocks and not blocks[-1][1]:
-                blocks[-1] = (label, [])
-            else:
-                blocks.append((label, []))
-    blocks = [(n, f) for n, f in blocks if f]
-    if not vertices or not blocks:
-        raise PolysimError(f"{path}: no faces found in OBJ file")
-    try:
-        verts = np.asarray(vertices, dtype=np.float64)
-        if verts.shape[1] != 3:
-            raise ValueError
-    except ValueError as exc:
-        raise PolysimError(f"{path}: malformed vertex line in OBJ file") from exc
+    """One part per ``o``/``g`` block of an OBJ file (``polysim.io.mesh``'s reader: ``v/vt/vn``,
+    negative indices, polygons). Vertices shared through texture/normal seams are merged by position."""
     parts = []
-    for label, faces in blocks:
-        f = np.asarray(faces, dtype=np.int64)
-        if f.min() < 0 or f.max() >= len(verts):
-            raise PolysimError(f"{path}: face index out of range in object {label!r}")
-        used, inverse = np.unique(f, return_inverse=True)
-        mesh = trimesh.Trimesh(verts[used], inverse.reshape(-1, 3), process=True)
+    for label, raw in read_obj_objects(Path(path)):
+        used, inverse = np.unique(raw.faces, return_inverse=True)
+        mesh = trimesh.Trimesh(raw.vertices[used], inverse.reshape(-1, 3), process=True)
         parts.append(_named(mesh, label))
     if len(parts) == 1:
         return _split_components(parts[0], parts[0].metadata["name"])
@@ -99,9 +68,9 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     data = Path(path).read_bytes()
     try:
         doc = read_glb_json(data) if data[:4] == b"glTF" else json.loads(data)
-        scene = trimesh.load(str(path), force="scene")
     except Exception as exc:
         raise PolysimError(f"{path}: cannot read glTF ({exc.__class__.__name__})") from exc
+    scene = read_gltf_scene(Path(path))
     names = [doc["nodes"][i].get("name", f"node{i}") for i in _collider_nodes(doc)]
     if not names:
         names = [n for n in scene.graph.nodes_geometry]
@@ -119,32 +88,6 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     return parts
 
 
-def read_polytopes_json(path: Path) -> list[trimesh.Trimesh]:
-    """Parts of a ``.polytopes.json`` (schema 1): ``vertices``/``faces`` when present, else the
-    hull rebuilt from ``planes`` with ``polysim.geometry.polytope.Polytope``."""
-    try:
-        doc = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise PolysimError(f"{path}: not a readable JSON file") from exc
-    if not isinstance(doc, dict) or doc.get("schema") != 1 or not isinstance(doc.get("polytopes"), list):
-        raise PolysimError(f"{path}: expected a polytopes file with schema 1 and a 'polytopes' list")
-    parts = []
-    for i, item in enumerate(doc["polytopes"]):
-        if item.get("vertices") and item.get("faces"):
-            mesh = trimesh.Trimesh(np.asarray(item["vertices"], float), np.asarray(item["faces"], int),
-                                   process=True)
-        elif item.get("planes"):
-            from polysim.geometry.polytope import Polytope  # geometry only; imported when needed
-
-            mesh = Polytope(np.asarray(item["planes"], dtype=np.float64)).mesh()
-        else:
-            raise PolysimError(f"{path}: polytope {i} has neither vertices/faces nor planes")
-        parts.append(_named(mesh, f"polytope{i:02d}"))
-    if not parts:
-        raise PolysimError(f"{path}: the file holds no polytopes")
-    return parts
-
-
 def read_parts(path) -> list[trimesh.Trimesh]:
     """Convex parts from a file or folder (see module doc). Raises ``PolysimError`` on bad input."""
     path = Path(path)
@@ -156,8 +99,8 @@ def read_parts(path) -> list[trimesh.Trimesh]:
             raise PolysimError(f"{path}: folder holds no mesh files ({', '.join(MESH_SUFFIXES)})")
         return [part for f in files for part in read_parts(f)]
     suffix = path.suffix.lower()
-    if path.name.lower().endswith(".polytopes.json"):
-        return read_polytopes_json(path)
+    if path.name.lower().endswith(polytopes_json.SUFFIX):
+        return polytopes_json.read_meshes(path)
     if suffix == ".obj":
         return read_obj_parts(path)
     if suffix in (".glb", ".gltf"):

@@ -4,23 +4,25 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
-
-import trimesh
 from lxml import etree
 
-from .common import ASSETS, Prepared, fmt_floats, prepare, write_part_files
-from .files import atomic_write, check_writable, mesh_bytes
+from .common import ASSETS, Prepared, fmt_floats
+from .files import atomic_write, mesh_bytes
 from .inertia import union_mesh
 from .options import ExportOptions
 
 
-def visual_file(prep: Prepared) -> str:
-    return f"{ASSETS}/{prep.base}_visual.obj"
+#: This format refers to the shared part files ``assets/<base>_partNN.<mesh_format>``.
+PART_FILES = True
 
 
-def planned_urdf(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
-    return {"urdf": Path(outdir) / f"{prep.base}.urdf"}
+def visual_file(base: str) -> str:
+    return f"{ASSETS}/{base}_visual.obj"
+
+
+def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:
+    """The files :func:`write` makes for the safe name ``base`` (the part files aside)."""
+    return [Path(outdir) / f"{base}.urdf", Path(outdir) / visual_file(base)]
 
 
 def _uri(rel: str, options: ExportOptions) -> str:
@@ -41,7 +43,7 @@ def urdf_xml(prep: Prepared, options: ExportOptions) -> bytes:
     })
     visual = etree.SubElement(link, "visual", name=f"{prep.base}_visual")
     etree.SubElement(visual, "origin", xyz="0 0 0", rpy="0 0 0")
-    etree.SubElement(etree.SubElement(visual, "geometry"), "mesh", filename=_uri(visual_file(prep), options))
+    etree.SubElement(etree.SubElement(visual, "geometry"), "mesh", filename=_uri(visual_file(prep.base), options))
     for name, rel in zip(prep.names, prep.asset_files(options.mesh_format)):
         coll = etree.SubElement(link, "collision", name=name)
         etree.SubElement(coll, "origin", xyz="0 0 0", rpy="0 0 0")
@@ -49,25 +51,10 @@ def urdf_xml(prep: Prepared, options: ExportOptions) -> bytes:
     return etree.tostring(robot, pretty_print=True, xml_declaration=True, encoding="utf-8")
 
 
-def write_prepared_urdf(prep: Prepared, outdir: Path, options: ExportOptions,
-                        parts: bool = True) -> dict[str, Path]:
-    paths = planned_urdf(prep, outdir, options)
-    if parts:  # export() writes the shared part files once
-        write_part_files(prep, outdir, options.mesh_format)
-    atomic_write(Path(outdir) / visual_file(prep), mesh_bytes(union_mesh(prep.parts), "obj", prep.base))
-    atomic_write(paths["urdf"], urdf_xml(prep, options))
-    return paths
-
-
-def write_urdf(
-    parts: Sequence[trimesh.Trimesh], outdir, name: str, options: ExportOptions = ExportOptions()
-) -> dict[str, Path]:
-    """Write ``<name>.urdf``, the part meshes and ``assets/<name>_visual.obj`` into ``outdir``.
-
-    Returns ``{"urdf": path}``.
-    """
-    prep = prepare(parts, name, options)
-    outdir = Path(outdir)
-    check_writable([*planned_urdf(prep, outdir, options).values(), outdir / visual_file(prep),
-                    *(outdir / a for a in prep.asset_files(options.mesh_format))], options.overwrite)
-    return write_prepared_urdf(prep, outdir, options)
+def write(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
+    """Write ``<name>.urdf`` and ``assets/<name>_visual.obj`` (the part files are written once by
+    ``export``); returns ``{"urdf": path}``."""
+    path = Path(outdir) / f"{prep.base}.urdf"
+    atomic_write(Path(outdir) / visual_file(prep.base), mesh_bytes(union_mesh(prep.parts), "obj", prep.base))
+    atomic_write(path, urdf_xml(prep, options))
+    return {"urdf": path}

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from polysim.cli import main
-from polysim.commands.demo import demo_input, write_demo_scan
+from demo_scan import write_demo_scan
+
+from polysim.commands.demo import demo_input
 
 
 REPO = Path(__file__).resolve().parents[1]
@@ -131,13 +133,10 @@ def test_bundled_scan_is_reproducible_from_our_generator(tmp_path):
 
 
 def test_clustering_and_solver_flags_select_the_papers_pipeline(tmp_path):
-    import argparse
+    from polysim.commands.reconstruct import ReconstructOptions, build_config
 
-    from polysim.commands.reconstruct import build_config
-
-    args = argparse.Namespace(config=None, clustering="wcseg", solver="exact")
-    config = build_config(args)
+    config = build_config(ReconstructOptions(clustering="wcseg", solver="exact"))
     assert config.scope == "cluster" and not config.object_scope(3)
     assert config.clustering.method == "wcseg" and config.solver == "exact"
-    default = build_config(argparse.Namespace(config=None, clustering=None, solver=None))
+    default = build_config(ReconstructOptions())
     assert default.scope is None and default.solver == "ea" and default.object_scope(100)

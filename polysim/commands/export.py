@@ -34,18 +34,24 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from exporters import ExportOptions, export, read_parts
+def export_options(args: argparse.Namespace):
+    """The parsed flags as ``exporters.ExportOptions``, once, at the command edge."""
+    from exporters import ExportOptions
 
-    parts = read_parts(args.parts)
-    name = args.name or args.parts.name.split(".")[0] or "object"
-    options = ExportOptions(
+    return ExportOptions(
         density=args.density, mass=args.mass, friction=tuple(args.friction), condim=args.condim,
         margin=args.margin, maxhullvert=args.maxhullvert, freejoint=not args.fixed,
         mesh_format=args.mesh_format, package=args.package, ucx=args.ucx, hull=not args.no_hull,
         overwrite=args.overwrite,
     )
-    written = export(parts, args.output, name, formats=args.formats, options=options)
+
+
+def run(args: argparse.Namespace) -> int:
+    from exporters import export, read_parts
+
+    parts = read_parts(args.parts)
+    name = args.name or args.parts.name.split(".")[0] or "object"
+    written = export(parts, args.output, name, formats=args.formats, options=export_options(args))
     print(f"{len(parts)} parts from {args.parts}")
     for key, path in written.items():
         print(f"  {key:10s} {path}")

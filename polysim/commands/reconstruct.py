@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 from polysim.errors import PolysimError
@@ -34,13 +35,14 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--clustering", choices=("parts", "los", "wcseg"),
                    help="cluster into weakly convex parts first and solve each, as the paper (default: solve "
                    "the whole object; the exact solver's scope 'auto' clusters objects of more than 24 planes)")
-    p.add_argument("--solver", choices=("ea", "exact"), help="polytope solver (default: from config, else ea)")
+    p.add_argument("--solver", help="polytope solver, a name in polysim.solvers.SOLVERS: ea or exact "
+                   "(default: from config, else ea)")
     p.add_argument("--config", type=Path, help="JSON or TOML file of stage settings")
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="wall-clock budget of the polytope search; when it runs out the best result so "
                    "far is used, with a warning (a limited run depends on the machine's speed)")
     p.add_argument("--formats", default=DEFAULT_FORMATS,
-                   help=f"comma list of mjcf,urdf,gltf, or 'none' (default {DEFAULT_FORMATS})")
+                   help=f"comma list of export formats ({DEFAULT_FORMATS}...), or 'none' (default {DEFAULT_FORMATS})")
     p.add_argument("--no-preview", action="store_true", help="do not render the preview PNG")
     p.add_argument("--no-check", action="store_true", help="skip the quick MuJoCo physics check")
     p.add_argument("--timings", action="store_true",
@@ -49,40 +51,79 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
 
 
-def _formats(text: str) -> tuple[str, ...]:
+@dataclass(frozen=True)
+class ReconstructOptions:
+    """What ``reconstruct`` (and ``demo``) were asked for, typed once at the command edge.
+
+    Attributes:
+        seed: seeds every random step (same seed, same output).
+        clustering: a clustering method to solve per cluster with (None: the config's scope).
+        solver: a name in ``polysim.solvers.SOLVERS`` (None: the config's).
+        config: a JSON/TOML file of stage settings (None: defaults).
+        time_limit: wall-clock budget of the polytope search in seconds (None: the config's).
+        formats: the export formats (names in ``exporters.FORMATS``), possibly none.
+        preview, check: render the preview PNG / run the quick MuJoCo check.
+        timings: store stage timings in the JSON (reruns are then no longer byte-identical).
+        quiet: no progress on stderr.
+        overwrite: replace existing outputs.
+    """
+
+    seed: int = 0
+    clustering: str | None = None
+    solver: str | None = None
+    config: Path | None = None
+    time_limit: float | None = None
+    formats: tuple[str, ...] = tuple(DEFAULT_FORMATS.split(","))
+    preview: bool = True
+    check: bool = True
+    timings: bool = False
+    quiet: bool = False
+    overwrite: bool = False
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "ReconstructOptions":
+        return cls(seed=args.seed, clustering=args.clustering, solver=args.solver, config=args.config,
+                   time_limit=args.time_limit, formats=parse_formats(args.formats), preview=not args.no_preview,
+                   check=not args.no_check, timings=args.timings, quiet=args.quiet, overwrite=args.overwrite)
+
+
+def parse_formats(text: str) -> tuple[str, ...]:
+    """``--formats``: a comma list of export formats, or "none"."""
     if text.strip().lower() in ("", "none"):
         return ()
+    from exporters import FORMATS
+
     formats = tuple(f.strip().lower() for f in text.split(",") if f.strip())
-    bad = [f for f in formats if f not in ("mjcf", "urdf", "gltf")]
+    bad = [f for f in formats if f not in FORMATS]
     if bad:
-        raise PolysimError(f"--formats: unknown format(s) {', '.join(bad)} (choose from mjcf, urdf, gltf)")
+        raise PolysimError(f"--formats: unknown format(s) {', '.join(bad)} (choose from {', '.join(FORMATS)})")
     return formats
 
 
-def build_config(args: argparse.Namespace):
-    from polysim.pipeline import Config
+def build_config(options: ReconstructOptions):
+    """The run's ``Config``: the config file (or defaults) with the command's choices applied."""
+    from polysim.config import Config
 
-    config = Config.load(args.config) if args.config else Config()
-    if args.solver:
-        config = dataclasses.replace(config, solver=args.solver)
-    if args.clustering:  # per-cluster solves, whichever solver
-        config = dataclasses.replace(config.with_stage("clustering", method=args.clustering), scope="cluster")
-    if getattr(args, "time_limit", None) is not None:
-        config = dataclasses.replace(config, time_limit=args.time_limit)
+    config = Config.load(options.config) if options.config else Config()
+    if options.solver:
+        config = dataclasses.replace(config, solver=options.solver)
+    if options.clustering:  # per-cluster solves, whichever solver
+        config = dataclasses.replace(config.with_stage("clustering", method=options.clustering), scope="cluster")
+    if options.time_limit is not None:
+        config = dataclasses.replace(config, time_limit=options.time_limit)
     return config
 
 
-def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, name: str | None = None) -> int:
+def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> int:
     """Run the pipeline on ``input_path`` and write everything into ``outdir``; print a summary."""
     from polysim.pipeline import reconstruct
     from polysim.util.progress import Progress
 
-    formats = _formats(args.formats)
-    config = build_config(args)
+    config = build_config(options)
     if not Path(input_path).is_file():
         raise PolysimError(f"{input_path}: no such file")
     try:
-        from exporters import ExportOptions, export
+        from exporters import ExportOptions, export, planned_files
         from exporters.files import check_writable, safe_name
     except ImportError as exc:
         raise PolysimError(f"the exporters package is not importable ({exc}); reinstall polysim") from exc
@@ -92,55 +133,37 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
     json_path = outdir / f"{stem}.polytopes.json"
     preview_path = outdir / f"{stem}.preview.png"
     # Refuse before the (long) reconstruction: nothing is computed or written when an output exists.
-    planned = [json_path, *([] if args.no_preview else [preview_path]), *planned_assets(outdir, stem, formats)]
-    check_writable(planned, args.overwrite)
-    progress = Progress(quiet=args.quiet)
-    result = reconstruct(input_path, config, seed=args.seed, progress=progress)
+    export_options = ExportOptions(overwrite=options.overwrite)
+    planned = [json_path, *([preview_path] if options.preview else []),
+               *planned_files(outdir, title, options.formats, export_options)]
+    check_writable(planned, options.overwrite)
+    progress = Progress(quiet=options.quiet)
+    result = reconstruct(input_path, config, seed=options.seed, progress=progress)
     written = {}
-    if formats:
+    if options.formats:
         with progress.stage("export"):
-            written = export(result.meshes(), outdir, title, formats=formats,
-                             options=ExportOptions(overwrite=args.overwrite))
-    result.write_json(json_path, timings=args.timings)
-    if not args.no_preview:
+            written = export(result.meshes(), outdir, title, formats=options.formats, options=export_options)
+    result.write_json(json_path, timings=options.timings)
+    if options.preview:
         with progress.stage("preview"):
             from polysim.evaluation.preview import render_preview
 
             render_preview(preview_path, result.cloud.points, result.meshes())
     report = None
-    if not getattr(args, "no_check", False):
+    if options.check:
         with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
             from polysim.checks import quick_check
 
             report = quick_check(result.meshes())
-        if not args.quiet:
+        if not options.quiet:
             print(report.table())
     print(summary(result, input_path, report))
     print(f"  json     {json_path}")
-    if not args.no_preview:
+    if options.preview:
         print(f"  preview  {preview_path}")
     for key, path in written.items():
         print(f"  {key:8s} {path}")
     return 0
-
-
-def planned_assets(outdir: Path, stem: str, formats: tuple[str, ...]) -> list[Path]:
-    """The asset files ``exporters.export`` will write for ``formats`` under the safe name ``stem``
-    (its naming: ``<stem>.xml`` + ``scene.xml``, ``<stem>.urdf`` + ``assets/<stem>_visual.obj``,
-    ``<stem>.glb``, ``assets/<stem>_partNN.obj``). The part count is not known yet, so every existing
-    part file of that name counts; ``export`` checks the exact list again before it writes."""
-    from exporters.common import ASSETS
-
-    paths = []
-    if "mjcf" in formats:
-        paths += [outdir / f"{stem}.xml", outdir / "scene.xml"]
-    if "urdf" in formats:
-        paths += [outdir / f"{stem}.urdf", outdir / ASSETS / f"{stem}_visual.obj"]
-    if "gltf" in formats:
-        paths.append(outdir / f"{stem}.glb")
-    if "mjcf" in formats or "urdf" in formats:
-        paths += sorted((outdir / ASSETS).glob(f"{stem}_part*.obj"))
-    return paths
 
 
 def summary(result, input_path, check=None) -> str:
@@ -169,4 +192,4 @@ def summary(result, input_path, check=None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    return reconstruct_to(args.input, args.output, args)
+    return reconstruct_to(args.input, args.output, ReconstructOptions.from_args(args))

@@ -27,10 +27,11 @@ BURIED_PROBE = 1e-6
 OPEN_SHEET_TOLERANCE = 1e-6
 
 
-def read_obj(path: Path) -> RawMesh:
-    """Wavefront OBJ: ``v`` and ``f`` lines (``i``, ``i/t``, ``i/t/n``, ``i//n``, negative indices)."""
+def _parse_obj(path: Path) -> tuple[np.ndarray, list[list[int]], list[tuple[str, int]]]:
+    """Vertices, polygons (0-based) and the ``o``/``g`` blocks (name, index of its first polygon)."""
     vertices: list[str] = []
     polygons: list[list[int]] = []
+    blocks: list[tuple[str, int]] = []
     for number, raw in enumerate(path.read_bytes().decode("latin-1").splitlines(), start=1):
         words = raw.split("#", 1)[0].split()
         if not words:
@@ -46,8 +47,33 @@ def read_obj(path: Path) -> RawMesh:
                 raise fail(path, f"OBJ line {number}: malformed face {raw.strip()!r}") from None
             count = len(vertices) // 3
             polygons.append([i - 1 if i > 0 else count + i for i in index])
+        elif words[0] in ("o", "g"):
+            name = " ".join(words[1:]).encode("latin-1").decode("utf-8", errors="replace")
+            blocks.append((name, len(polygons)))
     points = parse_floats(path, vertices, "OBJ vertices").reshape(-1, 3)
+    return points, polygons, blocks
+
+
+def read_obj(path: Path) -> RawMesh:
+    """Wavefront OBJ: ``v`` and ``f`` lines (``i``, ``i/t``, ``i/t/n``, ``i//n``, negative indices)."""
+    points, polygons, _ = _parse_obj(path)
     return RawMesh(points, triangulate_fans(path, polygons, len(points)), {"format": "obj"})
+
+
+def read_obj_objects(path: Path) -> list[tuple[str, RawMesh]]:
+    """One mesh per ``o``/``g`` block of an OBJ file, named by it (faces before the first block are
+    named after the file; blocks without faces are dropped). Each keeps every vertex of the file."""
+    points, polygons, blocks = _parse_obj(path)
+    starts = [(path.stem, 0), *blocks]
+    objects = []
+    for i, (name, start) in enumerate(starts):
+        end = starts[i + 1][1] if i + 1 < len(starts) else len(polygons)
+        if end > start:
+            faces = triangulate_fans(path, polygons[start:end], len(points))
+            objects.append((name or path.stem, RawMesh(points, faces, {"format": "obj"})))
+    if not objects:
+        raise fail(path, "no faces found in the OBJ file")
+    return objects
 
 
 def read_stl(path: Path) -> RawMesh:
@@ -100,16 +126,24 @@ def read_off(path: Path) -> RawMesh:
     return RawMesh(vertices, triangulate_fans(path, polygons, nv), {"format": "off"})
 
 
-def read_gltf(path: Path) -> RawMesh:
-    """glTF 2.0 (``.glb`` or ``.gltf``) through trimesh: all mesh primitives with their node transforms."""
+def read_gltf_scene(path: Path):
+    """A glTF 2.0 file (``.glb`` or ``.gltf``) as a ``trimesh.Scene``; one-line error when malformed."""
     import trimesh
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     try:
-        scene = trimesh.load_scene(str(path))
+        return trimesh.load_scene(str(path))
+    except Exception as exc:  # trimesh raises many types on malformed glTF
+        raise fail(path, f"cannot read glTF: {type(exc).__name__}: {exc}") from None
+
+
+def read_gltf(path: Path) -> RawMesh:
+    """glTF 2.0 (``.glb`` or ``.gltf``) through trimesh: all mesh primitives with their node transforms."""
+    import trimesh
+
+    scene = read_gltf_scene(path)
+    try:
         meshes = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
-    except PolysimError:
-        raise
     except Exception as exc:  # trimesh raises many types on malformed glTF
         raise fail(path, f"cannot read glTF: {type(exc).__name__}: {exc}") from None
     if not meshes:
