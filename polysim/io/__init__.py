@@ -7,7 +7,7 @@ formats (finite rows, at least 4 points, a valid normals mode) and the normals p
 
 Normals policy (``normals=``):
     ``"auto"`` (default): file normals are kept if they agree with the outward orientation computed
-    by ``polysim.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
+    by ``polysim.io.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
     confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
     (PolyFit/abspy/CGAL files often store unoriented normals: ``cube.pwn``, ``test_points.vg``).
     Missing (or zero-length) normals are estimated by PCA and oriented.
@@ -29,15 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cloud import PointCloud
-from ..errors import PolysimError
-from ..normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
-from ._common import RawCloud, RawMesh, atomic_write, fail
-from .mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
-from .npy import read_npy, read_npz
-from .ply import read_ply, save_ply
-from .vg import read_bvg, read_vg
-from .xyz import read_xyz
+from polysim.geometry.cloud import PointCloud
+from polysim.errors import PolysimError
+from polysim.io.normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
+from polysim.io._common import RawCloud, RawMesh, atomic_write, fail
+from polysim.io.mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
+from polysim.io.npy import read_npy, read_npz
+from polysim.io.ply import read_ply, save_ply
+from polysim.io.vg import read_bvg, read_vg
+from polysim.io.xyz import read_xyz
 
 __all__ = ["load", "prepare_cloud", "check_solid_extent", "save_ply", "sample_mesh", "atomic_write", "READERS",
            "NORMAL_MODES", "KEEP_AGREEMENT"]
@@ -70,6 +70,7 @@ def load(
     random_state: int | np.random.Generator | None = 0,
     normals: str = "auto",
     k: int = 16,
+    config: NormalConfig | None = None,
 ) -> PointCloud:
     """Read a point cloud or mesh file into a ``PointCloud`` named after the file stem.
 
@@ -79,6 +80,7 @@ def load(
         random_state: seed or Generator for mesh sampling; the same seed gives the same cloud.
         normals: normals policy, one of ``NORMAL_MODES`` (see the module docstring).
         k: neighbours for normal estimation and orientation (count).
+        config: every setting of normal estimation and orientation (default ``NormalConfig(k=k)``).
     Raises:
         PolysimError: for every bad input, with a one-line message naming the file and the problem.
     """
@@ -101,7 +103,7 @@ def load(
         raw = _sample(path, raw, n_samples, random_state, meta)
         mode = "keep" if normals == "auto" else normals  # the (volume-oriented) winding is trusted
     points, file_normals, labels = _valid_rows(path, raw)
-    oriented, how = _normals(points, file_normals, mode, k)
+    oriented, how = _normals(points, file_normals, mode, config or NormalConfig(k=k))
     meta["normals"] = how
     equations = None
     if raw.plane_params is not None:
@@ -110,7 +112,8 @@ def load(
     return PointCloud(points, oriented, labels, equations, path.stem, meta)
 
 
-def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16) -> PointCloud:
+def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16,
+                  config: NormalConfig | None = None) -> PointCloud:
     """An in-memory cloud checked and oriented exactly as ``load`` treats a file's points.
 
     The same checks (finite rows, at least 4 points, not coincident, collinear or flat) and the same
@@ -121,7 +124,7 @@ def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16) -> P
     if normals not in NORMAL_MODES:
         raise PolysimError(f"{cloud.name}: unknown normals mode {normals!r}; valid: {', '.join(NORMAL_MODES)}")
     points, file_normals, labels = _valid_rows(cloud.name, RawCloud(cloud.points, cloud.normals, cloud.plane_labels))
-    oriented, how = _normals(points, file_normals, normals, k)
+    oriented, how = _normals(points, file_normals, normals, config or NormalConfig(k=k))
     return PointCloud(points, oriented, labels, cloud.plane_equations, cloud.name, {**cloud.meta, "normals": how})
 
 
@@ -229,9 +232,9 @@ def first_of_duplicates(points: np.ndarray) -> np.ndarray | None:
     return None if len(keep) == len(points) else keep
 
 
-def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str, k: int) -> tuple[np.ndarray, str]:
+def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
+             config: NormalConfig) -> tuple[np.ndarray, str]:
     """Unit outward normals per the policy in the module docstring, and what was done."""
-    config = NormalConfig(k=k)
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals

@@ -1,0 +1,78 @@
+"""Clusters as the surface points of each part of the exact decomposition (not in the paper).
+
+Why a third method: LoS and WCSEG see only visibility, and visibility cannot split a planar face
+that several overlapping parts share. The house's front wall is one plane from the floor to the
+gable, every pair of its points sees every other, so whether the band under the eaves belongs to
+the walls or to the roof is invisible to both; the same holds for the stairs' side faces and the
+ramp's. Measured in ``benchmarks/bench_clustering.py`` they get the true part count with ARI >= 0.9
+on 10 (WCSEG) and 9 (LoS) of the 12 test solids: never the stairs or the house, the ramp only
+from the pipeline's structuring.
+
+The exact solver (``polysim.solvers.exact``: plane arrangement, inside cells, minimum cover) decides the
+parts from the planes and the target volume instead, deterministically and in well under a second
+for a test solid; every structured point then joins the part whose boundary it lies on. Each cluster
+is therefore the boundary of one convex polytope: convex, the strongest form of weakly convex.
+Objects with more planes than ``Config.max_object_planes`` are first split by WCSEG and solved
+per cluster, as the pipeline's ``scope="auto"`` does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from polysim.errors import PolysimError
+from polysim.solvers.exact import ExactConfig, solve_cluster
+from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES, build_problems
+from polysim.stages.clustering import ClusterConfig, cluster
+from polysim.stages.structure import StructuredCloud
+from polysim.stages.volume import VolumeConfig
+from polysim.util.progress import Progress
+
+
+@dataclass(frozen=True)
+class PartsResult:
+    """What the parts method found.
+
+    Attributes:
+        labels: (m,) part of every structured point (parts that no point lies on are dropped).
+        parts: the exact solver's parts (``PolytopeCandidate``), in solver order.
+        distance: (m,) each point's distance to its part's boundary (input units; a lower bound
+            outside the part, see ``Polytope.signed_distance``).
+    """
+
+    labels: np.ndarray
+    parts: list
+    distance: np.ndarray
+
+
+def parts_clustering(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig,
+                     rng: np.random.Generator, progress: Progress | None = None,
+                     volume: VolumeConfig = VolumeConfig(), margin: float = MARGIN,
+                     max_object_planes: int = MAX_OBJECT_PLANES) -> PartsResult:
+    """Parts clustering of O_s (see module doc); stages timed as clustering.volume/.solve/.assign.
+    ``config`` is taken for the shared signature of the methods: none of its settings apply;
+    ``volume``, ``margin`` and ``max_object_planes`` are the pipeline's (``Config``), so the problems
+    are the ones it would build: the whole object up to that many planes, else WCSEG clusters."""
+    progress = progress or Progress(quiet=True)
+    pts = structured.points
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    exact = ExactConfig(tie_break="min_overlap")  # parts that only touch share few surface points
+    if len(planes) <= max_object_planes:
+        groups = [(-1, np.ones(len(pts), dtype=bool), np.arange(len(planes), dtype=np.int64))]
+    else:
+        with progress.stage("clustering.split"):
+            split = cluster(structured, planes, ClusterConfig(method="wcseg"), rng)
+        groups = [(c, split.labels == c, split.plane_sets[c]) for c in range(split.count)]
+    with progress.stage("clustering.volume"):
+        problems = build_problems(structured, planes, groups, volume, margin, diag)
+    with progress.stage("clustering.solve"):
+        parts = [part for problem in problems for part in solve_cluster(problem, exact)]
+    if not parts:
+        raise PolysimError("clustering: the exact solver found no part to cluster by")
+    with progress.stage("clustering.assign"):
+        distance = np.stack([np.abs(p.polytope.signed_distance(pts)) for p in parts], axis=1)
+        labels = np.argmin(distance, axis=1)  # ties (faces two parts share) go to the first part
+    return PartsResult(np.unique(labels, return_inverse=True)[1].astype(np.int64), parts,
+                       distance[np.arange(len(pts)), labels])
