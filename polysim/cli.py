@@ -16,7 +16,7 @@ from polysim import __version__
 from polysim.errors import PolysimError
 
 # Subcommands, in the order --help lists them.
-COMMANDS: list[str] = ["reconstruct", "demo", "export", "check"]
+COMMANDS: list[str] = ["reconstruct", "demo", "export", "check", "robot"]
 
 
 def build_parser() -> argparse.ArgumentParser:

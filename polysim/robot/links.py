@@ -1,0 +1,164 @@
+"""Link meshes to convex parts: each distinct (file, scale) decomposed once by the normal pipeline.
+
+A robot names its link meshes by file and scale; :class:`LinkDecomposer` reads each mesh (any format
+trimesh reads, so DAE visuals work too), applies the scale, reconstructs it with
+``polysim.pipeline.reconstruct`` and keeps the parts in the mesh's own (scaled) frame, so every
+link that uses the mesh places the same parts with its own origin.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from polysim.errors import PolysimError
+from polysim.util.progress import Progress
+
+#: A link's parts pass when the mean input -> parts distance is at most this fraction of the mesh's
+#: diagonal (the stand-in measure when ``Reconstruction`` carries no fidelity of its own).
+MAX_MEAN_DISTANCE = 0.01
+
+
+@dataclass(frozen=True)
+class MeshKey:
+    """One mesh as a model names it: the resolved file and its per-axis scale."""
+
+    path: Path
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class LinkBudget:
+    """How much work one link mesh may take.
+
+    samples: points sampled on the mesh surface (count).
+    time_limit: wall-clock seconds of the polytope search (None: no limit; then results are
+        byte-identical per seed).
+    seed: seeds sampling and the search.
+    config: a JSON/TOML file of stage settings (None: defaults).
+    solver: a solver name (None: the config's).
+    """
+
+    samples: int = 30_000
+    time_limit: float | None = None
+    seed: int = 0
+    config: Path | None = None
+    solver: str | None = None
+
+
+@dataclass
+class MeshParts:
+    """The convex parts of one mesh, in its scaled file frame, with how they were obtained."""
+
+    key: MeshKey
+    name: str
+    parts: list[trimesh.Trimesh]
+    seconds: float
+    fidelity: dict = field(default_factory=dict)
+    error: str | None = None
+    uses: int = 0
+
+
+def read_mesh(key: MeshKey) -> trimesh.Trimesh:
+    """The mesh of ``key`` as one triangle mesh, scaled; PolysimError naming the file otherwise."""
+    if not key.path.is_file():
+        raise PolysimError(f"{key.path}: no such mesh file")
+    try:
+        loaded = trimesh.load(key.path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise PolysimError(f"{key.path}: unreadable mesh ({exc})") from exc
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise PolysimError(f"{key.path}: no triangles in the mesh")
+    vertices = np.asarray(loaded.vertices, dtype=np.float64) * np.asarray(key.scale, dtype=np.float64)
+    faces = np.asarray(loaded.faces, dtype=np.int64)
+    if np.prod(key.scale) < 0:  # a mirroring scale turns the faces inside out
+        faces = faces[:, ::-1]
+    return trimesh.Trimesh(vertices, faces, process=False)
+
+
+def mesh_fidelity(parts: list[trimesh.Trimesh], mesh: trimesh.Trimesh, seed: int = 0) -> dict:
+    """Distances between the mesh's surface and the parts' union, as fractions of the mesh diagonal:
+    ``mean``/``p95`` of mesh -> parts, and ``passed`` (mean within :data:`MAX_MEAN_DISTANCE`)."""
+    from polysim.evaluation.shapes import sample_triangles
+    from polysim.geometry.polytope import manifold_to_trimesh, union_manifold
+
+    union = manifold_to_trimesh(union_manifold(parts))
+    rng = np.random.default_rng(seed)
+    points, _ = sample_triangles(mesh.vertices, mesh.faces, 5000, rng)
+    _, dist, _ = trimesh.proximity.ProximityQuery(union).on_surface(points)
+    diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    rel = dist / diagonal
+    mean, p95 = float(rel.mean()), float(np.percentile(rel, 95))
+    return {"mean": mean, "p95": p95, "passed": bool(mean <= MAX_MEAN_DISTANCE)}
+
+
+class LinkDecomposer:
+    """Decomposes link meshes, each distinct :class:`MeshKey` once (the next request is a lookup)."""
+
+    def __init__(self, budget: LinkBudget = LinkBudget(), progress: Progress | None = None):
+        self.budget = budget
+        self.progress = progress or Progress(quiet=True)
+        self.meshes: dict[MeshKey, MeshParts] = {}
+        self._names: set[str] = set()
+
+    def _name(self, key: MeshKey) -> str:
+        from exporters.files import safe_name
+
+        base = safe_name(key.path.stem, "mesh")
+        if key.scale != (1.0, 1.0, 1.0):
+            base += "_s" + "_".join(f"{s:g}" for s in key.scale).replace(".", "p").replace("-", "m")
+        name, i = base, 2
+        while name in self._names:
+            name, i = f"{base}_{i}", i + 1
+        self._names.add(name)
+        return name
+
+    def parts(self, key: MeshKey) -> MeshParts:
+        """The parts of ``key``'s mesh (computed on first use). A mesh that cannot be decomposed
+        gets no parts and its one-line ``error``; the caller decides what the link keeps."""
+        if key in self.meshes:
+            self.meshes[key].uses += 1
+            return self.meshes[key]
+        name = self._name(key)
+        t0 = time.perf_counter()
+        try:
+            mesh = read_mesh(key)
+            parts = self._reconstruct(mesh, name)
+            fidelity = mesh_fidelity(parts, mesh, self.budget.seed)
+            result = MeshParts(key, name, parts, time.perf_counter() - t0, fidelity)
+        except PolysimError as exc:
+            result = MeshParts(key, name, [], time.perf_counter() - t0, error=str(exc))
+        result.uses = 1
+        self.meshes[key] = result
+        self.progress.message(f"[robot] {key.path.name}: {len(result.parts)} part(s) in {result.seconds:.1f} s"
+                              + (f" ({result.error})" if result.error else ""))
+        return result
+
+    def _reconstruct(self, mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
+        from exporters.hulls import prepare_parts
+        from polysim import io
+        from polysim.commands.reconstruct import ReconstructOptions, build_config
+        from polysim.pipeline import reconstruct
+
+        budget = self.budget
+        config = build_config(ReconstructOptions(seed=budget.seed, solver=budget.solver, config=budget.config,
+                                                 time_limit=budget.time_limit))
+        # The readers sample meshes with outward normals and drop buried faces; they read files.
+        with tempfile.TemporaryDirectory(prefix="polysim-link-") as tmp:
+            path = Path(tmp) / f"{name}.ply"
+            io.save_ply(path, mesh.vertices, faces=mesh.faces)
+            cloud = io.load(path, n_samples=budget.samples, random_state=budget.seed, config=config.normals)
+        result = reconstruct(cloud, config, seed=budget.seed)
+        return prepare_parts(result.meshes(), hull=True)
+
+
+def relative_path(target: Path, start: Path) -> str:
+    """``target`` as a POSIX path relative to the folder ``start`` (how the output model refers to
+    source files it keeps, so the output folder can move along with its sources)."""
+    return Path(os.path.relpath(Path(target).resolve(), Path(start).resolve())).as_posix()
