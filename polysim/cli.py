@@ -16,7 +16,7 @@ from polysim import __version__
 from polysim.errors import PolysimError
 
 # Subcommands, in the order --help lists them.
-COMMANDS: list[str] = ["reconstruct", "demo", "export", "check", "robot"]
+COMMANDS: list[str] = ["reconstruct", "demo", "export", "check", "robot", "batch"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -160,10 +160,14 @@ def test_mjcf_written_by_mujoco_converts_with_everything_else_kept(tmp_path):
     assert visual.sum() == ((a.geom_contype == 0) & (a.geom_conaffinity == 0)).sum()  # visuals kept
     data = mujoco.MjData(b)
     mujoco.mj_forward(b, data)
-    for body in range(1, b.nbody):  # the parts sit where the body's visual mesh is
+    box = lambda g: (data.geom_xpos[g] + data.geom_xmat[g].reshape(3, 3) @ b.geom_aabb[g, :3],
+                     np.abs(data.geom_xmat[g].reshape(3, 3)) @ b.geom_aabb[g, 3:])
+    for body in range(1, b.nbody):  # the parts sit inside the box of the body's visual mesh
         mine = np.flatnonzero((b.geom_bodyid == body) & ~visual)
         seen = np.flatnonzero((b.geom_bodyid == body) & visual)
         assert len(mine) >= 1
-        centre = lambda ids: np.mean([data.geom_xpos[i] + data.geom_xmat[i].reshape(3, 3) @ b.geom_aabb[i, :3]
-                                      for i in ids], axis=0)
-        assert np.linalg.norm(centre(mine) - centre(seen)) < 0.05
+        (vc, vh), = [box(g) for g in seen]
+        for g in mine:
+            centre, half = box(g)
+            assert np.all(np.abs(centre - vc) <= vh * 1.1 + 1e-3)
+            assert np.all(half <= vh * 1.2 + 1e-3)

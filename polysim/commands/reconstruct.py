@@ -114,8 +114,19 @@ def build_config(options: ReconstructOptions):
     return config
 
 
-def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> int:
-    """Run the pipeline on ``input_path`` and write everything into ``outdir``; print a summary."""
+@dataclass(frozen=True)
+class Outputs:
+    """What :func:`reconstruct_files` made: the reconstruction, the quick check's report (None when
+    skipped) and the files written (``json``, ``preview`` and the exporters' keys)."""
+
+    result: object
+    report: object
+    files: dict
+
+
+def reconstruct_files(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> Outputs:
+    """Run the pipeline on ``input_path`` and write everything into ``outdir``, printing nothing
+    but the progress ``options.quiet`` allows."""
     from polysim.pipeline import reconstruct
     from polysim.util.progress import Progress
 
@@ -144,24 +155,29 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
         with progress.stage("export"):
             written = export(result.meshes(), outdir, title, formats=options.formats, options=export_options)
     result.write_json(json_path, timings=options.timings)
+    files = {"json": json_path}
     if options.preview:
         with progress.stage("preview"):
             from polysim.evaluation.preview import render_preview
 
             render_preview(preview_path, result.cloud.points, result.meshes())
+        files["preview"] = preview_path
     report = None
     if options.check:
         with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
             from polysim.checks import quick_check
 
             report = quick_check(result.meshes())
-        if not options.quiet:
-            print(report.table())
-    print(summary(result, input_path, report))
-    print(f"  json     {json_path}")
-    if options.preview:
-        print(f"  preview  {preview_path}")
-    for key, path in written.items():
+    return Outputs(result, report, {**files, **written})
+
+
+def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> int:
+    """Run the pipeline on ``input_path`` and write everything into ``outdir``; print a summary."""
+    out = reconstruct_files(input_path, outdir, options, name)
+    if out.report is not None and not options.quiet:
+        print(out.report.table())
+    print(summary(out.result, input_path, out.report))
+    for key, path in out.files.items():
         print(f"  {key:8s} {path}")
     return 0
 
