@@ -123,15 +123,7 @@ def test_dask_cluster_gives_the_local_bytes_and_survives_a_killed_worker(tmp_pat
     records = result["run"].records
     assert sorted(r["name"] for r in records) == ["box", "broken", "ell", "post", "victim"]
     assert {r["name"]: r["parts"] for r in records if not r["error"]} == {"box": 1, "ell": 2, "post": 1, "victim": 2}
-    local_tree = _tree(local)
-    remote_tree = _tree(remote)
-    victim = {k: v for k, v in remote_tree.items() if k.startswith("victim/")}
-    assert {k.replace("victim/", "ell/").replace("victim", "ell"): v for k, v in victim.items()}.keys() == \
-        {k for k in local_tree if k.startswith("ell/")}
-    remote_tree = {k: v for k, v in remote_tree.items() if not k.startswith("victim/")}
-    same_cache = {k for k in remote_tree if k.startswith(CACHE)} - {k for k in local_tree if k.startswith(CACHE)}
-    assert all("victim" in v.decode(errors="ignore") for k, v in remote_tree.items() if k in same_cache)
-    assert {k: v for k, v in remote_tree.items() if k in local_tree} == local_tree  # the same bytes
+    assert _tree(remote) == _tree(local)  # the same bytes, cache included
     assert not [p for p in (remote / CACHE).iterdir() if p.name.startswith(".staging")]  # nothing half-made
     entries = sorted(p.name for p in (remote / CACHE).iterdir())
     assert len(entries) == len(set(entries)) == 5

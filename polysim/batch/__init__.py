@@ -74,7 +74,7 @@ def run_batch(inputs: Sequence[str | Path], outdir: Path, options: BatchOptions,
     for i, item in enumerate(items):
         try:
             opts = item_options(base, item)
-            key = cache.cache_key(item.path, opts)
+            key = cache.cache_key(item.path, item.name, opts)
         except Exception as exc:  # unreadable input or a bad option: this item only
             records[i] = {**failure(item.name, item.path, None, "input", _message(item, exc)), "cache_hit": False}
             progress.done(records[i])

@@ -2,7 +2,7 @@
 
 The key is the sha256 of the input's bytes, the effective configuration (every stage setting after
 the config file and the item's options), what is written (formats, preview, check) and polysim's
-version, so a rerun finds finished items and a changed option misses only the items it touches.
+version (and the item's name, which the output files carry), so a rerun finds finished items and a changed option misses only the items it touches.
 A cache entry appears whole (its folder is renamed into place) and is never rewritten.
 """
 
@@ -19,8 +19,9 @@ CACHE = ".cache"
 RECORD = "record.json"
 
 
-def cache_key(path: Path, options) -> str:
-    """The cache key of reconstructing ``path`` with ``options`` (``ReconstructOptions``)."""
+def cache_key(path: Path, name: str, options) -> str:
+    """The cache key of reconstructing ``path`` as ``name`` (the output files are named after it)
+    with ``options`` (``ReconstructOptions``)."""
     from polysim import __version__
     from polysim.commands.reconstruct import build_config
 
@@ -31,7 +32,7 @@ def cache_key(path: Path, options) -> str:
     effective = {
         "input": digest.hexdigest(), "config": build_config(options).to_dict(), "seed": options.seed,
         "formats": list(options.formats), "preview": options.preview, "check": options.check,
-        "timings": options.timings, "version": __version__,
+        "timings": options.timings, "version": __version__, "name": name,
     }
     return hashlib.sha256(json.dumps(effective, sort_keys=True, default=str).encode()).hexdigest()[:32]
 

@@ -36,7 +36,7 @@ def run_dask(tasks: list[tuple], scheduler: str, on_done: Callable[[int, dict], 
     try:
         futures = {client.submit(_run, task, work, key=f"polysim-{task[4]}-{task[1]}", pure=False, retries=1): i
                    for i, task in enumerate(tasks)}
-        for future in as_completed(futures):
+        for future in as_completed(list(futures), loop=client.loop):
             index = futures[future]
             try:
                 record = future.result()
