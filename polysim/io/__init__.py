@@ -59,7 +59,7 @@ MAX_MESH_COORDINATE = 1e150
 #: A cloud whose extent across its thinnest principal axis is below this fraction of its largest
 #: extent is flat (or collinear): it bounds no volume. Float32 files of a rotated plane reach ~1e-7.
 FLAT_TOLERANCE = 1e-6
-#: Points closer than this fraction of the cloud's largest extent are one point (duplicates).
+#: Points closer than this fraction of the cloud's (1-99 percentile) extent are one point (duplicates).
 DUPLICATE_TOLERANCE = 1e-7
 
 
@@ -213,23 +213,33 @@ def _valid_rows(path: Path | str, raw: RawCloud) -> tuple[np.ndarray, np.ndarray
 
 def first_of_duplicates(points: np.ndarray) -> np.ndarray | None:
     """Indices (in input order) of the points left when each group of points closer than
-    ``DUPLICATE_TOLERANCE`` of the extent keeps only its first; None when there are no duplicates.
+    ``DUPLICATE_TOLERANCE`` of the cloud's extent keeps only its first; None when there are none.
 
     Repeated points (merged scans, exported twice) carry no geometry but halve every spacing
-    estimate and so every threshold derived from it. Sorting voxel cells collapses points that share
-    one (no int overflow at any offset); a pair search within one cell size then catches pairs split
-    by a cell boundary, dropping the later point of each.
+    estimate and so every threshold derived from it. The extent is the 1-99 percentile range, so a
+    far outlier does not widen it; points beyond a million extents away are left alone. Sorting
+    voxel cells collapses points that share one; a pair search within one cell size then catches
+    pairs split by a cell boundary (at most 26 per point), dropping the later point of each.
     """
     from scipy.spatial import cKDTree
 
-    step = DUPLICATE_TOLERANCE * float(np.ptp(points, axis=0).max())
-    cells = np.floor((points - points.min(axis=0)) / step).astype(np.int64)
+    lo, hi = np.percentile(points, [1.0, 99.0], axis=0)
+    scale = float(np.max(hi - lo))
+    if not scale > 0.0:
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        unit = (points - (0.5 * lo + 0.5 * hi)) / scale
+    near = np.flatnonzero(np.all(np.abs(unit) < 1e6, axis=1))
+    cells = np.floor(unit[near] / DUPLICATE_TOLERANCE).astype(np.int64)
     order = np.lexsort(cells.T[::-1])  # stable: the first of equal cells comes first
     same = np.all(cells[order[1:]] == cells[order[:-1]], axis=1)
-    keep = np.sort(order[np.r_[True, ~same]])
-    pairs = cKDTree(points[keep]).query_pairs(step, output_type="ndarray")
-    keep = np.delete(keep, np.unique(pairs.max(axis=1)))
-    return None if len(keep) == len(points) else keep
+    first = np.sort(order[np.r_[True, ~same]])
+    pairs = cKDTree(unit[near[first]]).query_pairs(DUPLICATE_TOLERANCE, output_type="ndarray")
+    drop = near[np.setdiff1d(np.arange(len(near)), first)]
+    drop = np.concatenate([drop, near[first[np.unique(pairs.max(axis=1))]]]) if len(pairs) else drop
+    if not len(drop):
+        return None
+    return np.setdiff1d(np.arange(len(points)), drop)
 
 
 def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
