@@ -127,3 +127,31 @@ def test_dask_cluster_gives_the_local_bytes_and_survives_a_killed_worker(tmp_pat
     assert not [p for p in (remote / CACHE).iterdir() if p.name.startswith(".staging")]  # nothing half-made
     entries = sorted(p.name for p in (remote / CACHE).iterdir())
     assert len(entries) == len(set(entries)) == 5
+
+
+def test_inputs_expand_from_folders_globs_and_manifests_with_unique_names(tmp_path):
+    from polysim.batch.cache import cache_key
+    from polysim.batch.items import expand, item_options
+    from polysim.errors import PolysimError
+
+    inputs = _inputs(tmp_path / "in")
+    (inputs / "sub").mkdir()
+    (inputs / "sub" / "box.off").write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+    (inputs / "notes.md").write_text("not an input")
+    items = expand([inputs])
+    assert [i.name for i in items] == ["box", "broken", "ell", "post", "box_2"]
+    assert [i.name for i in expand([str(inputs / "*.obj"), str(inputs / "p*")])] == ["box", "post"]
+    manifest = tmp_path / "m.toml"
+    manifest.write_text(f'[[items]]\ninput = "{inputs / "ell.ply"}"\nname = "L"\nseed = 4\nformats = "urdf"\n')
+    (item,) = expand([manifest])
+    options = item_options(FAST, item)
+    assert (item.name, options.seed, options.formats, options.preview) == ("L", 4, ("urdf",), False)
+    # The key follows the bytes and the effective settings, not the path.
+    assert cache_key(item.path, "L", options) == cache_key(item.path, "L", item_options(FAST, item))
+    assert cache_key(item.path, "L", options) != cache_key(item.path, "L", FAST)
+    assert cache_key(inputs / "box.obj", "x", FAST) != cache_key(inputs / "post.stl", "x", FAST)
+    manifest.write_text(f'[[items]]\ninput = "{inputs / "ell.ply"}"\ncolour = "red"\n')
+    with pytest.raises(PolysimError, match="unknown option.*colour"):
+        expand([manifest])
+    with pytest.raises(PolysimError, match="matches no file"):
+        expand([str(tmp_path / "nothing*.ply")])

@@ -1,0 +1,111 @@
+"""Batch benchmark: throughput with 1 and 2 local workers (items/min), a rerun that is all cache hits
+against the first run, and the per-item cost of a whole run (assets, preview, check) against the
+reconstruction alone in a warm worker.
+
+    /work/venv/bin/python benchmarks/bench_batch.py            # small set, ~3-5 min on 2 busy cores
+    /work/venv/bin/python benchmarks/bench_batch.py --quick    # 3 items, per-item cost on one solid
+
+Writes benchmarks/results/batch.md and batch.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import pybullet_data  # noqa: E402
+
+from polysim.batch import BatchOptions, run_batch  # noqa: E402
+from polysim.commands.reconstruct import ReconstructOptions  # noqa: E402
+
+DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", REPO.parent / "shared" / "data"))
+RESULTS = REPO / "benchmarks" / "results"
+OBJECTS = Path(pybullet_data.getDataPath())
+#: The small set: pybullet_data object meshes and real files of ../shared/data.
+SET = [OBJECTS / "cube.obj", OBJECTS / "duck_vhacd.obj", OBJECTS / "teddy2_VHACD_CHs.obj",
+       DATA / "two_intersecting_boxes.ply", DATA / "PC93.xyz", DATA / "test_points.vg", DATA / "link0.stl",
+       DATA / "tray_textured.obj"]
+SOLIDS = ("l_bracket", "u_channel", "stairs")
+
+
+def per_item_cost(solids, repeats: int = 2) -> list[dict]:
+    """Whole run vs reconstruction alone, both in this (warmed-up) process, on 30k-point solids."""
+    from polysim.batch.work import warm_up
+    from polysim.commands.reconstruct import build_config, reconstruct_files
+    from polysim.evaluation.shapes import get_solid, sample_surface
+    from polysim.io import save_ply
+    from polysim.pipeline import reconstruct
+
+    warm_up()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in solids:
+            cloud = sample_surface(get_solid(name), 30_000, noise=0.003, outliers=0.01, random_state=0)
+            path = save_ply(Path(tmp) / f"{name}.ply", cloud.points, cloud.normals)
+            options = ReconstructOptions(quiet=True, overwrite=True)
+            reconstruct_files(path, Path(tmp) / "warm", options)  # first call: JIT and lazy imports
+            alone, whole = [], []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                reconstruct(path, build_config(options), seed=0)
+                alone.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                reconstruct_files(path, Path(tmp) / name, options)
+                whole.append(time.perf_counter() - t0)
+            rows.append({"solid": name, "reconstruct_s": min(alone), "whole_s": min(whole),
+                         "ratio": min(whole) / min(alone)})
+    return rows
+
+
+def throughput(inputs, jobs: int, out: Path) -> dict:
+    options = BatchOptions(reconstruct=ReconstructOptions(quiet=True), jobs=jobs, quiet=True)
+    first = run_batch(inputs, out, options)
+    second = run_batch(inputs, out, options)
+    done = [r for r in first.records if not r["error"]]
+    return {"jobs": jobs, "items": len(first.records), "done": len(done), "first_s": first.seconds,
+            "items_per_min": 60 * len(first.records) / first.seconds, "rerun_s": second.seconds,
+            "rerun_ratio": second.seconds / first.seconds,
+            "all_hits": all(r["cache_hit"] for r in second.records),
+            "errors": {r["name"]: r["error"] for r in first.records if r["error"]}}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="3 items, one solid")
+    args = parser.parse_args()
+    inputs = [p for p in SET if p.is_file()][: 3 if args.quick else None]
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for jobs in (1, 2):
+            runs.append(throughput(inputs, jobs, Path(tmp) / f"jobs{jobs}"))
+            print(json.dumps(runs[-1]), flush=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+    cost = per_item_cost(SOLIDS[:1] if args.quick else SOLIDS)
+    for row in cost:
+        print(json.dumps(row), flush=True)
+    lines = ["# batch benchmark", "", f"inputs: {', '.join(p.name for p in inputs)}", "",
+             "| workers | items | done | first run s | items/min | rerun s | rerun / first | all hits |",
+             "|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['jobs']} | {r['items']} | {r['done']} | {r['first_s']:.1f} | {r['items_per_min']:.1f} | "
+              f"{r['rerun_s']:.2f} | {r['rerun_ratio']:.3f} | {r['all_hits']} |" for r in runs]
+    lines += ["", "per-item cost in a warm worker (30k points, 0.3% noise, 1% outliers; best of 2):", "",
+              "| solid | reconstruct s | whole run s | ratio |", "|---|---|---|---|"]
+    lines += [f"| {r['solid']} | {r['reconstruct_s']:.2f} | {r['whole_s']:.2f} | {r['ratio']:.2f} |" for r in cost]
+    (RESULTS / "batch.md").write_text("\n".join(lines) + "\n")
+    (RESULTS / "batch.json").write_text(json.dumps({"throughput": runs, "per_item": cost}, indent=1) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
