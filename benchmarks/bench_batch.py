@@ -31,16 +31,19 @@ DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", REPO.parent / "shared" / "data
 RESULTS = REPO / "benchmarks" / "results"
 OBJECTS = Path(pybullet_data.getDataPath())
 #: The small set: pybullet_data object meshes and real files of ../shared/data.
-SET = [OBJECTS / "cube.obj", OBJECTS / "duck_vhacd.obj", OBJECTS / "teddy2_VHACD_CHs.obj",
-       DATA / "two_intersecting_boxes.ply", DATA / "PC93.xyz", DATA / "test_points.vg", DATA / "link0.stl",
-       DATA / "tray_textured.obj"]
+SET = [OBJECTS / "cube.obj", OBJECTS / "jenga" / "jenga.obj", OBJECTS / "domino" / "domino.obj",
+       OBJECTS / "lego" / "lego.obj", DATA / "two_intersecting_boxes.ply", DATA / "PC93.xyz",
+       DATA / "test_points.vg", DATA / "cube.pwn"]
+#: Per-item limit (seconds): a slow item is recorded as timed out instead of holding the run.
+TIMEOUT = 180.0
 SOLIDS = ("l_bracket", "u_channel", "stairs")
 
 
 def per_item_cost(solids, repeats: int = 2) -> list[dict]:
-    """Whole run vs reconstruction alone, both in this (warmed-up) process, on 30k-point solids."""
-    from polysim.batch.work import warm_up
-    from polysim.commands.reconstruct import build_config, reconstruct_files
+    """A whole batch item (reconstruction, assets, preview, check, fidelity, cache commit) vs the
+    reconstruction alone, both in this warmed-up process, on 30k-point solids."""
+    from polysim.batch.work import run_item, warm_up
+    from polysim.commands.reconstruct import build_config
     from polysim.evaluation.shapes import get_solid, sample_surface
     from polysim.io import save_ply
     from polysim.pipeline import reconstruct
@@ -52,14 +55,14 @@ def per_item_cost(solids, repeats: int = 2) -> list[dict]:
             cloud = sample_surface(get_solid(name), 30_000, noise=0.003, outliers=0.01, random_state=0)
             path = save_ply(Path(tmp) / f"{name}.ply", cloud.points, cloud.normals)
             options = ReconstructOptions(quiet=True, overwrite=True)
-            reconstruct_files(path, Path(tmp) / "warm", options)  # first call: JIT and lazy imports
+            run_item(path, name, options, Path(tmp), f"warm-{name}")  # first call: lazy imports, caches
             alone, whole = [], []
-            for _ in range(repeats):
+            for i in range(repeats):
                 t0 = time.perf_counter()
                 reconstruct(path, build_config(options), seed=0)
                 alone.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                reconstruct_files(path, Path(tmp) / name, options)
+                run_item(path, name, options, Path(tmp), f"{name}-{i}")
                 whole.append(time.perf_counter() - t0)
             rows.append({"solid": name, "reconstruct_s": min(alone), "whole_s": min(whole),
                          "ratio": min(whole) / min(alone)})
@@ -67,7 +70,7 @@ def per_item_cost(solids, repeats: int = 2) -> list[dict]:
 
 
 def throughput(inputs, jobs: int, out: Path) -> dict:
-    options = BatchOptions(reconstruct=ReconstructOptions(quiet=True), jobs=jobs, quiet=True)
+    options = BatchOptions(reconstruct=ReconstructOptions(quiet=True), jobs=jobs, timeout=TIMEOUT, quiet=True)
     first = run_batch(inputs, out, options)
     second = run_batch(inputs, out, options)
     done = [r for r in first.records if not r["error"]]

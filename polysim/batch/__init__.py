@@ -123,11 +123,13 @@ def markdown(records: list[dict], seconds: float) -> str:
     ok = sum(not r["error"] for r in records)
     hits = sum(bool(r.get("cache_hit")) for r in records)
     lines = [f"# batch: {ok} of {len(records)} item(s) done, {hits} from the cache, {seconds:.1f} s", "",
-             "| item | parts | fit min | fidelity | check | time s | cache | attempts | error |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| item | parts | fit min | fidelity mean % | p95 % | check | time s | cache | attempts | error |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in records:
         show = lambda v: "-" if v is None else v
-        lines.append(f"| {r['name']} | {show(r['parts'])} | {show(r['fit_min'])} | {show(r['fidelity'])} | "
+        pct = lambda v: "-" if v is None else f"{100 * v:.2f}"
+        lines.append(f"| {r['name']} | {show(r['parts'])} | {show(r['fit_min'])} | {pct(r['fidelity_mean'])} | "
+                     f"{pct(r['fidelity_p95'])} | "
                      f"{show(r['check'])} | {r['seconds']:.1f} | {'hit' if r.get('cache_hit') else 'miss'} | "
                      f"{show(r.get('attempts'))} | {(r['error'] or '').replace('|', '/')} |")
     return "\n".join(lines) + "\n"

@@ -26,14 +26,18 @@ def warm_up() -> None:
 
 
 def record_of(out, name: str, path: Path, key: str) -> dict:
-    """The deterministic record of a finished item (no timings: it is stored in the cache)."""
+    """The deterministic record of a finished item (no timings: it is stored in the cache).
+    ``fidelity_mean``/``_p95``: distance of the input points to the parts' surface, fraction of the
+    input's diagonal."""
+    from polysim.evaluation.metrics import distance_to_parts
+
     scores = [p.score for p in out.result.polytopes]
-    fidelity = getattr(out.result, "fidelity", None)
+    fidelity = distance_to_parts(out.result.cloud.points, out.result.meshes(), out.result.diagonal)
     report = out.report
     return {
         "name": name, "input": str(path), "key": key, "parts": len(scores),
         "fit_min": round(min(scores), 6), "fit_mean": round(sum(scores) / len(scores), 6),
-        "fidelity": None if fidelity is None else bool(getattr(fidelity, "passed", fidelity)),
+        "fidelity_mean": round(fidelity["mean"], 6), "fidelity_p95": round(fidelity["p95"], 6),
         "check": None if report is None else ("PASS" if report.passed else "FAIL"), "error": None,
     }
 
@@ -70,7 +74,7 @@ def run_item(path: Path, name: str, options, outdir: Path, key: str) -> dict:
 def failure(name: str, path: Path, key: str | None, kind: str, message: str, seconds: float = 0.0) -> dict:
     """The record of an item that produced nothing."""
     return {"name": name, "input": str(path), "key": key, "parts": None, "fit_min": None, "fit_mean": None,
-            "fidelity": None, "check": None, "error": message, "kind": kind, "seconds": seconds}
+            "fidelity_mean": None, "fidelity_p95": None, "check": None, "error": message, "kind": kind, "seconds": seconds}
 
 
 def set_memory_cap(megabytes: float | None) -> None:

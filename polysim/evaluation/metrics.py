@@ -75,3 +75,18 @@ def surface_distance(
         dists.append(dist)
     pooled = np.concatenate(dists) / diag
     return float(pooled.mean()), float(np.percentile(pooled, 95))
+
+
+def distance_to_parts(points: np.ndarray, parts: Sequence[Polytope | trimesh.Trimesh], diagonal: float,
+                      n_points: int = 5000, random_state: int | np.random.Generator | None = 0) -> dict:
+    """How far the input lies from the surface of the parts' union: ``mean`` and ``p95`` of the
+    exact point-to-surface distance of (at most ``n_points``, seeded) input points, as fractions of
+    ``diagonal``. The quick fidelity figure of a batch item or a robot link."""
+    rng = np.random.default_rng(random_state)
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) > n_points:
+        points = points[np.sort(rng.choice(len(points), n_points, replace=False))]
+    union = manifold_to_trimesh(union_manifold(list(parts)))
+    _, dist, _ = trimesh.proximity.ProximityQuery(union).on_surface(points)
+    rel = dist / diagonal
+    return {"mean": float(rel.mean()), "p95": float(np.percentile(rel, 95))}

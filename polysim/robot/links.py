@@ -83,19 +83,14 @@ def read_mesh(key: MeshKey) -> trimesh.Trimesh:
 
 
 def mesh_fidelity(parts: list[trimesh.Trimesh], mesh: trimesh.Trimesh, seed: int = 0) -> dict:
-    """Distances between the mesh's surface and the parts' union, as fractions of the mesh diagonal:
-    ``mean``/``p95`` of mesh -> parts, and ``passed`` (mean within :data:`MAX_MEAN_DISTANCE`)."""
+    """Distances of the mesh's surface to the parts' union, as fractions of the mesh diagonal:
+    ``mean``/``p95``, and ``passed`` (mean within :data:`MAX_MEAN_DISTANCE`)."""
+    from polysim.evaluation.metrics import distance_to_parts
     from polysim.evaluation.shapes import sample_triangles
-    from polysim.geometry.polytope import manifold_to_trimesh, union_manifold
 
-    union = manifold_to_trimesh(union_manifold(parts))
-    rng = np.random.default_rng(seed)
-    points, _ = sample_triangles(mesh.vertices, mesh.faces, 5000, rng)
-    _, dist, _ = trimesh.proximity.ProximityQuery(union).on_surface(points)
-    diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
-    rel = dist / diagonal
-    mean, p95 = float(rel.mean()), float(np.percentile(rel, 95))
-    return {"mean": mean, "p95": p95, "passed": bool(mean <= MAX_MEAN_DISTANCE)}
+    points, _ = sample_triangles(mesh.vertices, mesh.faces, 5000, np.random.default_rng(seed))
+    result = distance_to_parts(points, parts, float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))))
+    return {**result, "passed": bool(result["mean"] <= MAX_MEAN_DISTANCE)}
 
 
 class LinkDecomposer:
