@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from polysim.cli import main
 from demo_scan import write_demo_scan
@@ -27,6 +28,7 @@ def run(*args, cwd=None):
                           cwd=cwd, env=env)
 
 
+@pytest.mark.slow
 def test_reconstruct_writes_json_preview_and_assets(tmp_path):
     out = tmp_path / "out"
     proc = run("reconstruct", demo_input(), "-o", out, "--seed", "3", "--formats", "mjcf,urdf")
@@ -84,6 +86,7 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
         assert [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()] == [existing]
 
 
+@pytest.mark.slow
 def test_a_failing_physics_check_is_reported_but_keeps_exit_code_zero(tmp_path, capsys, monkeypatch):
     import dataclasses
 
@@ -100,6 +103,7 @@ def test_a_failing_physics_check_is_reported_but_keeps_exit_code_zero(tmp_path, 
     assert main(["reconstruct", *args, "--no-check", "--overwrite"]) == 0
     assert "  check    " not in capsys.readouterr().out
 
+@pytest.mark.slow
 def test_config_file_and_clustering_flags(tmp_path):
     config = tmp_path / "c.toml"
     config.write_text("[evolve]\npopulation = 30\n")
@@ -114,6 +118,7 @@ def test_config_file_and_clustering_flags(tmp_path):
     assert proc.returncode == 2 and "populaton" in proc.stderr
 
 
+@pytest.mark.slow
 def test_demo_runs_without_arguments_and_says_where(tmp_path):
     proc = run("demo", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr

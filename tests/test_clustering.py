@@ -42,6 +42,7 @@ def _ari(truth: np.ndarray, labels: np.ndarray) -> float:
     return adjusted_rand_score(truth[ok], labels[ok])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["box", "two_boxes", "l_bracket", "t_shape", "u_channel", "table",
                                   "chair", "tilted_l_bracket", "hex_prism"])
 @pytest.mark.parametrize("method", ["los-rw", "wcseg"])
@@ -129,6 +130,7 @@ def _moved(st: StructuredCloud, planes: np.ndarray, scale: float):
     return moved, moved_planes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["los-rw", "wcseg", "parts"])
 def test_deterministic_and_invariant_to_placement_and_scale(method):
     st, planes, truth, _ = structured("l_bracket", 0.03)

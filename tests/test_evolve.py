@@ -147,6 +147,7 @@ def test_planes_are_oriented_around_a_seed_inside_the_part(tilted_l):
         assert all(fit.sign_for(p, centre) == s for p, s in key)
 
 
+@pytest.mark.slow
 def test_many_planes_do_not_stall_the_search():
     solid, _, whole = ground_truth_problems("table")
     rng = np.random.default_rng(0)

@@ -67,6 +67,7 @@ def problems() -> dict[str, tuple[TestSolid, ClusterProblem]]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SOLIDS))
 def test_true_planes_give_true_parts(problems, name):
     solid, problem = problems[name]
@@ -291,6 +292,7 @@ def _scan(name: str, transform_seed: int, sample_seed: int, n: int):
     return solid, PointCloud(sample.points, sample.normals, name=name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", [
     # benchmarks/cases.py "t_shape/n0.003/o0.01/30k": near-parallel plane pairs made the polytope
     # inscribed-ball LP fail (HiGHS status 15) inside the exact solver, and the whole run with it

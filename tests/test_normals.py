@@ -93,6 +93,7 @@ def test_bad_arrays_raise_polysim_error():
         orient_normals(np.random.default_rng(0).random((10, 3)), np.ones((9, 3)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["table", "chair"])
 def test_big_clouds_are_oriented_on_a_subsample_and_keep_their_sheets(monkeypatch, name):
     """Above MAX_ORIENT_POINTS the signs come from a strided subsample; each point follows the

@@ -72,6 +72,7 @@ def test_same_seed_same_bytes(bracket):
     assert again.to_json() == result.to_json()
 
 
+@pytest.mark.slow
 def test_the_exact_solver_gives_the_same_bytes_for_any_seed():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import cases  # the benchmark's judged chair: its RANSAC planes move by ~1e-9 with the seed

@@ -37,6 +37,7 @@ SOLVED = ["box", "l_bracket", "t_shape", "u_channel", "stairs", "two_boxes", "he
           "tilted_l_bracket"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SOLVED)
 def test_solids_with_noise_and_outliers(name: str) -> None:
     cloud = sample_surface(get_solid(name), 20_000, NOISE, OUTLIERS, random_state=1)

@@ -383,6 +383,7 @@ def test_step_of_antiparallel_planes_keeps_all_eight_corners():
     assert hull.volume == pytest.approx(true_volume, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_near_degenerate_boxes_match_qhull():
     """Rotated boxes, 1e3:1 aspect at most, far from the origin, normals jittered by 1e-9..1e-3:
     no exception, and the vertices match Qhull's half-space intersection up to the merge tolerance."""

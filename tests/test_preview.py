@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from polysim.evaluation.preview import mujoco_backend, render_image, render_preview
 from polysim.evaluation.shapes import get_solid, sample_surface
@@ -40,6 +41,7 @@ def _scene():
     return sample_surface(solid, 3000, random_state=0).points, [p.mesh() for p in solid.parts]
 
 
+@pytest.mark.slow
 def test_a_process_with_mujoco_on_glfw_and_no_display_survives(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env.update(MUJOCO_GL="glfw", PYTHONPATH=str(REPO))
@@ -52,6 +54,7 @@ def test_a_process_with_mujoco_on_glfw_and_no_display_survives(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_child_and_in_process_renders_agree(tmp_path):
     points, meshes = _scene()
     os.environ.setdefault("MUJOCO_GL", "egl")

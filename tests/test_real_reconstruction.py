@@ -19,6 +19,7 @@ def closed_bodies(path) -> list[trimesh.Trimesh]:
     return [p for p in mesh.split(only_watertight=False) if p.is_volume]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["ea", "exact"])
 def test_bracket_scan_is_three_parts_matching_its_mesh(data_dir, solver):
     rec = reconstruct(data_dir / "test_points.vg", Config(solver=solver), seed=0)
@@ -31,6 +32,7 @@ def test_bracket_scan_is_three_parts_matching_its_mesh(data_dir, solver):
     assert iou >= 0.95
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["ea", "exact"])
 @pytest.mark.parametrize("name, parts", [("PC93.xyz", 3), ("two_intersecting_boxes.ply", 2)])
 def test_real_scans_give_their_part_counts(data_dir, solver, name, parts):

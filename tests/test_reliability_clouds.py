@@ -63,6 +63,7 @@ def test_thirty_percent_uniform_outliers_in_a_file_without_normals(tmp_path):
     correct(polysim.reconstruct(path), BRACKET)
 
 
+@pytest.mark.slow
 def test_one_face_ten_times_denser(bracket_scan):
     extra = sample_surface(BRACKET, 10 * N, noise=0.003, random_state=1)
     face = np.bincount(extra.plane_labels[extra.plane_labels >= 0]).argmax()
@@ -104,6 +105,7 @@ def test_two_parallel_planes_two_thousandths_of_the_diagonal_apart():
         correct(polysim.reconstruct(sample_surface(solid, N, noise=0.002, random_state=0)), solid, 0.99, {1, 2})
 
 
+@pytest.mark.slow
 def test_lidar_building_without_floor_and_with_sparse_walls(tmp_path):
     """No floor points, walls at 20% density, no normals: both parts are found; the open bottom
     is closed at the points' own bounding box (a facet on the clipping box, ``Config.margin``
@@ -121,6 +123,7 @@ def test_lidar_building_without_floor_and_with_sparse_walls(tmp_path):
 
 
 # ----------------------------------------------------------------------------- clear errors
+@pytest.mark.slow
 def test_plate_one_percent_as_thick_as_wide():
     """1 × 1 × 0.01 at 10k points (1.5 point spacings thick). Today: a clear error ("no convex
     part fits the points") with the true normals and with estimated ones; never a wrong part."""

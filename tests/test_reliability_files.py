@@ -270,6 +270,7 @@ def mutate(data: bytes, steps) -> bytes:
     return bytes(buf)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", sorted(SEEDS))
 def test_mutated_seed_files(family, tmp_path, guarded):
     suffix, seed = SEEDS[family]
@@ -442,6 +443,7 @@ GRAMMARS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", sorted(GRAMMARS))
 def test_hostile_headers(family, tmp_path, guarded):
     suffix, files = GRAMMARS[family]

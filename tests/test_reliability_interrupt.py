@@ -65,6 +65,7 @@ def _visible_files(folder: Path) -> list[Path]:
     return [p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".")] if folder.exists() else []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_killed_run_leaves_no_output_and_the_next_run_succeeds(scan, tmp_path, sig):
     out = tmp_path / "out"
@@ -84,6 +85,7 @@ def test_killed_run_leaves_no_output_and_the_next_run_succeeds(scan, tmp_path, s
     assert {p.suffix for p in _visible_files(out)} >= {".json", ".xml", ".urdf", ".glb", ".obj"}
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_with_one_line_and_no_traceback(scan, tmp_path):
     out = tmp_path / "out"
     code, err = _interrupt(_polysim("reconstruct", scan, "-o", out, "--no-preview"), signal.SIGINT)
@@ -106,6 +108,7 @@ atomic_write(sys.argv[1], b"new" * 4_000_000)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("module", ["polysim.io", "exporters.files"])
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["KILL", "TERM", "INT"])
 def test_a_write_killed_before_its_rename_keeps_the_old_file(tmp_path, module, sig):
@@ -124,6 +127,7 @@ def test_a_write_killed_before_its_rename_keeps_the_old_file(tmp_path, module, s
         assert litter == []
 
 
+@pytest.mark.slow
 def test_time_limit_returns_the_best_so_far_with_a_warning(scan, tmp_path):
     out = tmp_path / "out"
     run = subprocess.run(_polysim("reconstruct", scan, "-o", out, "--no-preview", "--formats", "none",

@@ -63,6 +63,7 @@ def reference(request):
     return solid, cloud, parts, iou
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(TRANSFORMS))
 def test_same_parts_and_iou_in_the_solids_frame(reference, name):
     solid, cloud, parts, iou = reference

@@ -165,6 +165,7 @@ def small_scan(tmp_path_factory) -> Path:
     return save_ply(tmp_path_factory.mktemp("scan") / "<b&\"x\"> ü.ply", cloud.points, cloud.normals)
 
 
+@pytest.mark.slow
 def test_reconstruct_command_replaces_outputs_only_with_overwrite(small_scan, tmp_path, capsys):
     out = tmp_path / "out"
     code, err = _cli(["reconstruct", small_scan, "-o", out, "--quiet"], capsys)

@@ -16,6 +16,7 @@ def inside_union(solid: TestSolid, pts: np.ndarray, tol: float = 0.0) -> np.ndar
     return np.max(np.stack([p.signed_distance(pts) for p in solid.parts], axis=1), axis=1) > tol
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ALL)
 def test_union_is_closed_and_volume_agrees_with_monte_carlo(name):
     solid = get_solid(name)

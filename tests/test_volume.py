@@ -35,6 +35,7 @@ def samples():
     return _union_samples(12000, np.random.default_rng(1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("surface", ["points", "poisson"])
 def test_volume_classifies_inside_and_outside(samples, surface):
     pts, nrm = samples
@@ -89,6 +90,7 @@ def _plate(thickness: float, n: int = 10000):
     return sample_surface(plate, n, random_state=0)
 
 
+@pytest.mark.slow
 def test_thin_plate_gets_a_grid_fine_enough_to_hold_it():
     """1 x 1 x 0.01 (the plate of tests/test_reliability_clouds.py): the default step (0.012 of the
     diagonal, 1.7 plate thicknesses) left one node layer in the plate and read 3.7x its volume
