@@ -17,8 +17,7 @@ TRANSIENT = ("timeout", "memory", "crash")
 
 
 def warm_up() -> None:
-    """Import what every item needs, once per worker process (numba compiles on first call and
-    caches to disk where it is used with ``cache=True``)."""
+    """Import what every item needs, once per worker process, so items pay none of it."""
     import polysim.checks  # noqa: F401
     import polysim.evaluation.preview  # noqa: F401
     import polysim.pipeline  # noqa: F401
