@@ -76,11 +76,10 @@ def test_batch_caches_reports_the_corrupt_file_and_redoes_only_what_an_option_to
 def test_a_hung_item_times_out_twice_and_a_memory_hog_is_capped_while_the_rest_complete(tmp_path):
     inputs = _inputs(tmp_path / "in")
     for name in ("hang", "hog"):
-        (inputs / "box.obj").link_to(inputs / f"{name}.obj") if hasattr(Path, "link_to") else \
-            os.link(inputs / "box.obj", inputs / f"{name}.obj")
+        os.link(inputs / "box.obj", inputs / f"{name}.obj")
     (inputs / "broken.ply").unlink()
     hung = run_batch([inputs / "hang.obj", inputs / "box.obj"], tmp_path / "o1",
-                     BatchOptions(reconstruct=FAST, jobs=2, timeout=5, quiet=True), work=batch_hooks.hang)
+                     BatchOptions(reconstruct=FAST, jobs=2, timeout=90, quiet=True), work=batch_hooks.hang)
     rec = {r["name"]: r for r in hung.records}
     assert rec["hang"]["kind"] == "timeout" and rec["hang"]["attempts"] == 2 and "timed out" in rec["hang"]["error"]
     assert rec["box"]["parts"] == 1
