@@ -1,4 +1,4 @@
-"""Convex parts -> simulator assets: MuJoCo MJCF, URDF and glTF (.glb) collision sets.
+"""Convex parts -> simulator assets: MuJoCo MJCF, URDF, glTF (.glb) and USD (.usda) collision sets.
 
 Depends on geometry only (numpy, trimesh, manifold3d, lxml and ``polysim.geometry``/``polysim.io``
 readers), never on polysim's reconstruction stages, so parts from any decomposition (V-HACD, CoACD,
@@ -14,6 +14,7 @@ will write) and ``write(prepared, outdir, options)``; ``FORMATS`` below lists th
 
 from __future__ import annotations
 
+import sys
 from importlib import import_module
 from pathlib import Path
 from types import ModuleType
@@ -24,13 +25,16 @@ import trimesh
 from polysim.errors import PolysimError
 
 from .common import ASSETS, Prepared, prepare, write_part_files
-from .files import check_writable, safe_name
+from .files import atomic_write, check_writable, safe_name
 from .inertia import MassProperties, union_mass_properties, union_mesh
 from .options import ExportOptions
+from .package import package_xml
 from .parts import read_parts
 
+#: What :func:`export` writes when not told.
+DEFAULT_FORMATS: tuple[str, ...] = ("mjcf", "urdf", "gltf")
 #: Format name -> its module (``exporters.<name>``), in the order they are written.
-FORMATS: dict[str, ModuleType] = {name: import_module(f"{__name__}.{name}") for name in ("mjcf", "urdf", "gltf")}
+FORMATS: dict[str, ModuleType] = {name: import_module(f"{__name__}.{name}") for name in ("mjcf", "urdf", "gltf", "usd")}
 
 __all__ = [
     "ExportOptions", "FORMATS", "MassProperties", "export", "planned_files", "read_parts", "safe_name",
@@ -59,8 +63,12 @@ def planned_files(outdir, name: str, formats: Sequence[str], options: ExportOpti
     if any(FORMATS[fmt].PART_FILES for fmt in formats):
         if prepared is None:
             paths += sorted((outdir / ASSETS).glob(f"{base}_part*.{options.mesh_format}"))
+            paths += sorted((outdir / ASSETS).glob(f"{base}_visual*"))
         else:
             paths += [outdir / a for a in prepared.asset_files(options.mesh_format)]
+            paths += [outdir / a for a in prepared.visual_files()]
+    if options.package:
+        paths.append(outdir / "package.xml")
     return paths
 
 
@@ -68,18 +76,22 @@ def export(
     parts: Sequence[trimesh.Trimesh],
     outdir,
     name: str,
-    formats: Sequence[str] | str = tuple(FORMATS),
+    formats: Sequence[str] | str = DEFAULT_FORMATS,
     options: ExportOptions = ExportOptions(),
 ) -> dict[str, Path]:
     """Write the parts as every requested format into ``outdir``; return what was written.
 
-    Keys: ``"mjcf"`` (``<name>.xml``), ``"mjcf_scene"`` (``scene.xml``), ``"urdf"``, ``"gltf"``
-    (``<name>.glb``) and ``"assets"`` (the mesh folder) for the formats asked for. Nothing is
-    written when any output exists and ``options.overwrite`` is False (``PolysimError``).
+    Keys: ``"mjcf"`` (``<name>.xml``), ``"mjcf_scene"`` (``<name>.scene.xml``), ``"urdf"``,
+    ``"gltf"`` (``<name>.glb``), ``"usd"`` (``<name>.usda``), ``"package"`` (``package.xml``)
+    and ``"assets"`` (the mesh folder) for the formats asked for. Nothing is written when any
+    output exists and ``options.overwrite`` is False (``PolysimError``). An implausible size or
+    mass (wrong units?) is printed to stderr as a warning.
     """
     formats = check_formats(formats)
     outdir = Path(outdir)
     prep = prepare(parts, name, options)
+    for line in prep.warnings:
+        print(f"polysim: warning: {line}", file=sys.stderr)
     check_writable(planned_files(outdir, name, formats, options, prep), options.overwrite)
     shared = any(FORMATS[fmt].PART_FILES for fmt in formats)
     if shared:
@@ -87,6 +99,8 @@ def export(
     written: dict[str, Path] = {}
     for fmt in formats:
         written.update(FORMATS[fmt].write(prep, outdir, options))
+    if options.package:
+        written["package"] = atomic_write(outdir / "package.xml", package_xml(options.package, prep.title))
     if shared:
         written["assets"] = outdir / ASSETS
     return written
@@ -100,14 +114,14 @@ def _one(fmt: str, parts, outdir, name: str, options: ExportOptions) -> dict[str
 
 def write_mjcf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
                options: ExportOptions = ExportOptions()) -> dict[str, Path]:
-    """Write ``<name>.xml``, ``scene.xml`` and ``assets/<name>_partNN.<fmt>``; returns
+    """Write ``<name>.xml``, ``<name>.scene.xml`` and the assets; returns
     ``{"mjcf": object file, "mjcf_scene": scene file}``."""
     return _one("mjcf", parts, outdir, name, options)
 
 
 def write_urdf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
                options: ExportOptions = ExportOptions()) -> dict[str, Path]:
-    """Write ``<name>.urdf``, the part meshes and ``assets/<name>_visual.obj``; returns ``{"urdf": path}``."""
+    """Write ``<name>.urdf``, the part meshes and the visual; returns ``{"urdf": path}``."""
     return _one("urdf", parts, outdir, name, options)
 
 

@@ -1,4 +1,5 @@
-"""What every format needs: checked convex parts, safe names, union mass properties, part files."""
+"""What every format needs: checked convex parts in metres, safe names, union mass properties, the
+visual, and the shared files under ``assets/`` (one mesh per part, the visual meshes and textures)."""
 
 from __future__ import annotations
 
@@ -15,14 +16,19 @@ from .files import atomic_write, display_name, mesh_bytes, part_names, safe_name
 from .hulls import prepare_parts
 from .inertia import MassProperties, union_mass_properties
 from .options import ExportOptions
+from .package import check_package
+from .units import scale_warnings
+from .visual import VisualPiece, load_visual, obj_files, piece_names, union_visual
 
 ASSETS = "assets"
 
 
 @dataclass(frozen=True)
 class Prepared:
-    """Parts ready to write. ``title`` is the user's name (escaped by the XML/JSON writers),
-    ``base`` its file-safe form, ``names`` one safe asset name per part."""
+    """Parts ready to write, in metres. ``title`` is the user's name (escaped by the XML/JSON
+    writers), ``base`` its file-safe form, ``names`` one safe asset name per part, ``visual`` the
+    pieces shown instead of the parts (``visual_names`` their asset names), ``warnings`` lines
+    about an implausible size or mass."""
 
     parts: tuple[trimesh.Trimesh, ...]
     title: str
@@ -30,6 +36,9 @@ class Prepared:
     names: tuple[str, ...]
     mass: MassProperties
     bounds: np.ndarray  # (2, 3) of all parts
+    visual: tuple[VisualPiece, ...] = ()
+    visual_names: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
 
     @property
     def diagonal(self) -> float:
@@ -39,6 +48,11 @@ class Prepared:
         """Part file names relative to the output folder (``assets/<name>.<fmt>``)."""
         return [f"{ASSETS}/{n}.{fmt}" for n in self.names]
 
+    def visual_files(self) -> dict[str, bytes]:
+        """The visual's files relative to the output folder (OBJ, MTL, PNG per piece) and their bytes."""
+        return {f"{ASSETS}/{rel}": data for name, piece in zip(self.visual_names, self.visual)
+                for rel, data in obj_files(name, piece).items()}
+
 
 def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions) -> Prepared:
     """Hull (optionally) and check the parts, name them, and compute the union's mass properties."""
@@ -46,12 +60,21 @@ def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions)
         raise PolysimError(f"mesh format must be 'obj' or 'stl', got {options.mesh_format!r}")
     if options.condim not in (1, 3, 4, 6):
         raise PolysimError(f"condim must be 1, 3, 4 or 6, got {options.condim}")
+    if options.package:
+        check_package(options.package)
+    if not (np.isfinite(options.scale) and options.scale > 0):
+        raise PolysimError(f"scale must be a positive finite number, got {options.scale!r}")
     ready = prepare_parts(parts, hull=options.hull)
+    if options.scale != 1.0:
+        ready = [trimesh.Trimesh(p.vertices * options.scale, p.faces, process=False) for p in ready]
     base = safe_name(name)
     mass = union_mass_properties(ready, density=options.density, mass=options.mass)
     allv = np.vstack([p.vertices for p in ready])
     bounds = np.array([allv.min(axis=0), allv.max(axis=0)])
-    return Prepared(tuple(ready), display_name(name, base), base, tuple(part_names(base, len(ready))), mass, bounds)
+    visual = load_visual(options.visual, options.scale) if options.visual else union_visual(ready)
+    warnings = scale_warnings(float(np.linalg.norm(bounds[1] - bounds[0])), mass.mass, options.scale)
+    return Prepared(tuple(ready), display_name(name, base), base, tuple(part_names(base, len(ready))), mass,
+                    bounds, visual, tuple(piece_names(base, visual)), tuple(warnings))
 
 
 def write_part_files(prep: Prepared, outdir: Path, fmt: str) -> list[Path]:
@@ -60,6 +83,8 @@ def write_part_files(prep: Prepared, outdir: Path, fmt: str) -> list[Path]:
     paths = []
     for mesh, name, rel in zip(prep.parts, prep.names, prep.asset_files(fmt)):
         paths.append(atomic_write(Path(outdir) / rel, mesh_bytes(mesh, fmt, name)))
+    for rel, data in prep.visual_files().items():
+        paths.append(atomic_write(Path(outdir) / rel, data))
     return paths
 
 
@@ -68,8 +93,8 @@ def fmt_floats(values) -> str:
     return " ".join(f"{float(v) + 0.0:.9g}" for v in np.ravel(values))  # + 0.0: no "-0"
 
 
-def body_position(prep: Prepared, options: ExportOptions) -> np.ndarray:
-    """Where a free body starts: its lowest point ``drop_height × diagonal`` above z = 0."""
+def drop_position(prep: Prepared, options: ExportOptions) -> np.ndarray:
+    """Where a scene puts a free object: its lowest point ``drop_height × diagonal`` above z = 0."""
     pos = np.zeros(3)
     if options.freejoint:
         pos[2] = -float(prep.bounds[0, 2]) + options.drop_height * prep.diagonal

@@ -3,28 +3,36 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
 class ExportOptions:
-    """How convex parts become simulator assets. Units follow the parts (metres for physics).
+    """How convex parts become simulator assets. Every format is written in metres.
 
-    density: kg per length³ of the union, used when ``mass`` is None (1000 = water, for metres).
+    scale: metres per input length unit (``units.metres_per_unit``: 1 for m, 0.001 for mm); the
+        parts (and the visual) are scaled by it before anything is computed or written.
+    density: kg/m³ of the union, used when ``mass`` is None (1000 = water).
     mass: total mass in kg; overrides ``density``.
-    friction: MuJoCo (sliding, torsional, rolling) coefficients; URDF/glTF use the sliding one.
+    friction: MuJoCo (sliding, torsional, rolling) coefficients; URDF (pybullet ``<contact>``,
+        Gazebo ``mu1``/``mu2``), glTF and USD use the sliding one, pybullet also the other two.
     condim: MuJoCo contact dimensionality (1, 3, 4 or 6).
-    margin: MuJoCo collision margin, in length units (0 = contacts only on penetration).
+    margin: MuJoCo collision margin in metres (0 = contacts only on penetration).
     maxhullvert: MuJoCo's limit on vertices of the hull it builds per mesh (None = no limit).
     freejoint: give the MJCF body a free joint (a loose object) rather than welding it to the world.
-    drop_height: gap between the object's lowest point and the floor in ``scene.xml``, as a
-        fraction of the bounding-box diagonal (MJCF body placed there when ``freejoint``).
+    drop_height: gap between the object's lowest point and the floor in ``<name>.scene.xml``, as a
+        fraction of the bounding-box diagonal (the object file keeps its body at its own origin).
     mesh_format: "obj" or "stl" for the part files under ``assets/``.
-    package: if set, URDF mesh paths are ``package://<package>/assets/...``; else relative.
+    package: if set, the output folder is the ROS package of that name: ``package.xml`` is written
+        and URDF mesh paths are ``package://<package>/assets/...``; else relative.
+    visual: a mesh file (OBJ+MTL, glTF, ...) to show instead of the union of the parts, in the
+        parts' frame and input units.
     ucx: name glTF collider nodes ``UCX_<name>_NN`` (Unreal's convention) and add a render node.
     hull: write each part's convex hull (default); False writes the meshes as given.
     overwrite: replace existing outputs; otherwise an existing output is an error.
     """
 
+    scale: float = 1.0
     density: float = 1000.0
     mass: float | None = None
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
@@ -35,6 +43,7 @@ class ExportOptions:
     drop_height: float = 0.1
     mesh_format: str = "obj"
     package: str | None = None
+    visual: Path | None = None
     ucx: bool = False
     hull: bool = True
     overwrite: bool = False

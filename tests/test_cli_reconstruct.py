@@ -74,7 +74,7 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
     monkeypatch.setattr(polysim.pipeline, "reconstruct", never)
     scan = tmp_path / "my scan ü.ply"
     scan.write_bytes(Path(demo_input()).read_bytes())
-    for existing in ("my_scan_u.polytopes.json", "my_scan_u.preview.png", "scene.xml", "assets/my_scan_u_part03.obj"):
+    for existing in ("my_scan_u.polytopes.json", "my_scan_u.preview.png", "my_scan_u.scene.xml", "assets/my_scan_u_part03.obj"):
         out = tmp_path / existing.replace("/", "_")
         (out / existing).parent.mkdir(parents=True)
         (out / existing).write_text("theirs")

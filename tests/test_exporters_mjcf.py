@@ -30,7 +30,7 @@ def _load(path) -> tuple[mujoco.MjModel, mujoco.MjData]:
 
 def test_mass_of_overlapping_cubes_is_the_union(tmp_path):
     paths = write_mjcf(_cubes(), tmp_path, "cubes", ExportOptions(density=2.0))
-    model, _ = _load(paths["mjcf_scene"])
+    model, _ = _load(paths["mjcf"])
     body = model.body("cubes").id
     assert model.body_mass[body] == pytest.approx(1.5 * 2.0, rel=1e-6)  # not 2 x 2
     np.testing.assert_allclose(model.body_ipos[body], [0.25, 0.0, 0.0], atol=1e-7)
@@ -45,7 +45,7 @@ def test_scene_compiles_and_steps_one_second_cleanly(tmp_path, solid):
     paths = write_mjcf(parts, tmp_path, solid, ExportOptions(density=800.0))
     model, data = _load(paths["mjcf_scene"])
     props = union_mass_properties(parts, density=800.0)
-    body = model.body(solid).id
+    body = model.body(f"scene/{solid}").id
     assert model.body_mass[body] == pytest.approx(props.mass, rel=1e-6)
     np.testing.assert_allclose(sorted(model.body_inertia[body]), props.principal()[0], rtol=1e-5)
     mujoco.mj_step(model, data, int(round(1.0 / model.opt.timestep)))
@@ -60,14 +60,14 @@ def test_menagerie_layout_and_options(tmp_path):
     options = ExportOptions(friction=(0.7, 0.01, 0.001), condim=4, margin=0.002, maxhullvert=6)
     paths = write_mjcf(parts, tmp_path, "channel", options)
     root = etree.parse(str(paths["mjcf"])).getroot()
-    assert root.find("compiler").get("meshdir") == "assets"
-    visual = root.find(".//default[@class='visual']/geom")
+    assert root.find("compiler").get("meshdir") is None  # paths relative to the object file
+    visual = root.find(".//default[@class='channel/visual']/geom")
     assert (visual.get("group"), visual.get("contype"), visual.get("conaffinity")) == ("2", "0", "0")
-    assert root.find(".//default[@class='collision']/geom").get("group") == "3"
-    files = [m.get("file") for m in root.iter("mesh")]
+    assert root.find(".//default[@class='channel/collision']/geom").get("group") == "3"
+    files = [m.get("file") for m in root.iter("mesh") if "_part" in m.get("name")]
     assert len(files) == len(set(files)) == len(parts)  # one asset per part, never shared
-    assert all((tmp_path / "assets" / f).is_file() for f in files)
-    assert root.find(".//freejoint") is not None
+    assert all((tmp_path / f).is_file() for f in files)
+    assert root.find(".//joint[@type='free']") is not None
 
     model, _ = _load(paths["mjcf_scene"])
     coll = [g for g in range(model.ngeom) if model.geom_group[g] == 3]
@@ -85,11 +85,12 @@ def test_total_mass_option_fixed_body_and_stl(tmp_path):
     paths = write_mjcf(_cubes(), tmp_path, "cubes",
                        ExportOptions(mass=2.5, freejoint=False, mesh_format="stl"))
     model, data = _load(paths["mjcf_scene"])
-    assert model.body_mass[model.body("cubes").id] == pytest.approx(2.5)
+    assert model.body_mass[model.body("scene/cubes").id] == pytest.approx(2.5)
     assert model.njnt == 0
-    assert sorted(p.name for p in (tmp_path / "assets").iterdir()) == ["cubes_part00.stl", "cubes_part01.stl"]
+    assert sorted(p.name for p in (tmp_path / "assets").iterdir() if "_part" in p.name) == [
+        "cubes_part00.stl", "cubes_part01.stl"]
     mujoco.mj_step(model, data, 10)
-    np.testing.assert_allclose(data.xpos[model.body("cubes").id], 0.0)  # welded: does not fall
+    np.testing.assert_allclose(data.xpos[model.body("scene/cubes").id], 0.0)  # welded: does not fall
 
 
 def test_free_body_starts_above_the_floor(tmp_path):
@@ -98,5 +99,72 @@ def test_free_body_starts_above_the_floor(tmp_path):
     model, data = _load(paths["mjcf_scene"])
     mujoco.mj_forward(model, data)
     assert data.ncon == 0
-    low = min(v[2] for p in parts for v in p.vertices) + data.xpos[model.body("house").id][2]
+    low = min(v[2] for p in parts for v in p.vertices) + data.xpos[model.body("scene/house").id][2]
     assert low == pytest.approx(0.1 * get_solid("house").diagonal, rel=1e-6)
+
+
+def test_object_file_keeps_its_body_at_its_own_origin(tmp_path):
+    paths = write_mjcf(_solid_parts("house"), tmp_path, "house")
+    model, data = _load(paths["mjcf"])
+    np.testing.assert_allclose(model.body_pos[model.body("house").id], 0.0)
+    np.testing.assert_allclose(model.qpos0, [0, 0, 0, 1, 0, 0, 0])  # the scene places it, not the object
+
+
+def _composed_scene(folder, includes, placements) -> str:
+    """A scene in its own folder including objects from elsewhere, placed by a keyframe."""
+    qpos = " ".join(f"{x:g} {y:g} {z:g} 1 0 0 0" for x, y, z in placements)
+    return (f"<mujoco>{''.join(f'<include file={str(i)!r}/>' for i in includes)}"
+            "<worldbody><geom name='floor' type='plane' size='0 0 0.1'/></worldbody>"
+            f"<keyframe><key name='apart' qpos='{qpos}'/></keyframe></mujoco>")
+
+
+def test_several_objects_in_one_folder_included_from_another_compile_and_simulate(tmp_path):
+    objects = tmp_path / "objects"
+    names = ["scene", "table", "l_bracket"]  # an input named "scene" too
+    for name in names:  # any number of objects per output folder: none refuses the next
+        write_mjcf(_solid_parts(name if name != "scene" else "house"), objects, name)
+    assert (objects / "scene.xml").is_file() and (objects / "scene.scene.xml").is_file()
+    assert b"<include" not in (objects / "scene.xml").read_bytes()  # the object never includes itself
+    scenes = tmp_path / "elsewhere" / "scenes"
+    scenes.mkdir(parents=True)
+    scene = scenes / "all.xml"
+    scene.write_text(_composed_scene(scenes, [f"../../objects/{n}.xml" for n in names],
+                                     [(3.0 * i, 0.0, 1.0) for i in range(len(names))]))
+    model = mujoco.MjModel.from_xml_path(str(scene))
+    data = mujoco.MjData(model)
+    assert {model.body(b).name for b in range(1, model.nbody)} == set(names)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_step(model, data, int(round(2.0 / model.opt.timestep)))
+    assert np.isfinite(data.qpos).all() and [w.number for w in data.warning] == [0] * len(data.warning)
+    for name in names:  # each fell and rests on the floor, none through it
+        body = model.body(name).id
+        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_group[g] == 3]
+        low = min((data.geom_xpos[g] + data.geom_xmat[g].reshape(3, 3) @ v)[2] for g in geoms
+                  for v in model.mesh_vert[model.mesh_vertadr[model.geom_dataid[g]]:][:model.mesh_vertnum[model.geom_dataid[g]]])
+        assert -0.02 < low < 0.05, (name, low)
+        assert abs(data.qvel[model.jnt_dofadr[model.body_jntadr[body]]:][:3]).max() < 0.05
+
+
+def test_attached_to_a_menagerie_style_robot_scene_with_mjspec(tmp_path):
+    robot_dir = tmp_path / "robot"
+    (robot_dir / "assets").mkdir(parents=True)  # Menagerie layout: meshdir="assets" in the robot file
+    trimesh.creation.box(extents=(0.2, 0.2, 0.4)).export(robot_dir / "assets" / "base.obj")
+    (robot_dir / "robot.xml").write_text(
+        "<mujoco model='robot'><compiler meshdir='assets'/><asset><mesh name='base' file='base.obj'/></asset>"
+        "<worldbody><body name='base' pos='0 0 0.2'><geom type='mesh' mesh='base'/></body></worldbody></mujoco>")
+    (robot_dir / "scene.xml").write_text(
+        "<mujoco model='robot scene'><include file='robot.xml'/>"
+        "<worldbody><geom name='floor' type='plane' size='0 0 0.1'/></worldbody></mujoco>")
+    paths = write_mjcf(_solid_parts("l_bracket"), tmp_path / "objects", "bracket")
+    robot = mujoco.MjSpec.from_file(str(robot_dir / "scene.xml"))
+    for i in range(2):  # the same object twice, told apart by the prefix
+        frame = robot.worldbody.add_frame(pos=[0.5 + 1.5 * i, 0.0, 0.3])
+        robot.attach(mujoco.MjSpec.from_file(str(paths["mjcf"])), frame=frame, prefix=f"b{i}/")
+    model = robot.compile()
+    data = mujoco.MjData(model)
+    assert {"base", "b0/bracket", "b1/bracket"} <= {model.body(b).name for b in range(model.nbody)}
+    assert model.nmesh == 1 + 2 * (len(_solid_parts("l_bracket")) + 1)  # the robot's, then parts + visual
+    mujoco.mj_step(model, data, int(round(1.5 / model.opt.timestep)))
+    assert np.isfinite(data.qpos).all()
+    for i in range(2):
+        assert -0.01 < data.xpos[model.body(f"b{i}/bracket").id][2] < 0.1  # fell onto the floor (origin at its base)

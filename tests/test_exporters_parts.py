@@ -107,7 +107,7 @@ def test_export_command(data_dir, tmp_path, capsys):
     args = ["export", str(data_dir / "link2_vhacd.obj"), "-o", str(out), "--name", "link2", "--mass", "1.2"]
     assert main(args) == 0
     assert "3 parts" in capsys.readouterr().out
-    for name in ("link2.xml", "scene.xml", "link2.urdf", "link2.glb"):
+    for name in ("link2.xml", "link2.scene.xml", "link2.urdf", "link2.glb"):
         assert (out / name).is_file()
     assert main(args) == 2  # refuses to replace
     assert "output exists" in capsys.readouterr().err

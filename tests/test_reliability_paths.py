@@ -88,7 +88,7 @@ def test_nothing_is_written_outside_the_output_folder(exported):
         assert all(SAFE_FILE.match(p.name) for p in files), [p.name for p in files]
         assert all(p == out / "assets" or out in p.parents for p in written.values())
         assert not [p for p in files if p.name.endswith(".tmp")]
-        assert {p.relative_to(out).parts[0] for p in files} == {"assets", "scene.xml", written["mjcf"].name,
+        assert {p.relative_to(out).parts[0] for p in files} == {"assets", written["mjcf_scene"].name, written["mjcf"].name,
                                                                written["urdf"].name, written["gltf"].name}
 
 
@@ -96,9 +96,10 @@ def test_mjcf_compiles_with_the_title_escaped(exported):
     _, results = exported
     for name, (out, written) in results.items():
         model = mujoco.MjModel.from_xml_path(str(written["mjcf_scene"]))
-        assert model.nmesh == 2 and model.ngeom == 1 + 2 * 2  # floor + visual and collision per part
+        assert model.nmesh == 3 and model.ngeom == 1 + 1 + 2  # floor + the union visual + a collision per part
         assert etree.parse(str(written["mjcf"])).getroot().get("model") == HOSTILE_NAMES[name]
-        names = [model.mesh(i).name for i in range(model.nmesh)]
+        obj = mujoco.MjModel.from_xml_path(str(written["mjcf"]))
+        names = [obj.mesh(i).name for i in range(obj.nmesh)]
         assert all(SAFE_FILE.match(n) for n in names), names
 
 
@@ -173,7 +174,7 @@ def test_reconstruct_command_replaces_outputs_only_with_overwrite(small_scan, tm
     assert {p.suffix for p in files} >= {".json", ".png", ".xml", ".urdf", ".glb", ".obj"}
     assert all(out in p.parents for p in files)
     assert all(SAFE_FILE.match(p.name) for p in files), list(files)  # JSON and preview too
-    mujoco.MjModel.from_xml_path(str(out / "scene.xml"))
+    mujoco.MjModel.from_xml_path(str(next(out.glob("*.scene.xml"))))
 
     code, err = _cli(["reconstruct", small_scan, "-o", out, "--quiet", "--seed", "1"], capsys)
     assert code == 2 and err.count("\n") == 1 and "--overwrite" in err
