@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mujoco
 from lxml import etree
 
 from .common import ASSETS, Prepared, drop_position, fmt_floats
@@ -45,9 +44,11 @@ def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:
     return list(_paths(base, outdir).values())
 
 
-def object_spec(prep: Prepared, options: ExportOptions, outdir: Path) -> mujoco.MjSpec:
-    """The object as an ``MjSpec`` whose asset paths are relative to ``outdir``: namespaced
+def object_spec(prep: Prepared, options: ExportOptions, outdir: Path):
+    """The object as a ``mujoco.MjSpec`` whose asset paths are relative to ``outdir``: namespaced
     defaults, assets, one body at the origin."""
+    import mujoco  # here, not at import: importing mujoco fixes the GL backend the preview renders with
+
     spec = mujoco.MjSpec()
     spec.modelfiledir = str(Path(outdir).resolve())  # to_xml compiles, reading the asset files
     spec.modelname = prep.title

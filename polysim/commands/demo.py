@@ -21,7 +21,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("-o", "--output", type=Path, default=Path("polysim-demo"), help="output folder")
     add_arguments(p, with_input=False)
-    p.set_defaults(func=run, overwrite=True)
+    p.set_defaults(func=run)
 
 
 def demo_input() -> Path:

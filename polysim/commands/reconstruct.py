@@ -7,6 +7,8 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from exporters import ExportOptions
+from polysim.commands.asset_options import add_asset_arguments, export_options
 from polysim.errors import PolysimError
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
@@ -28,6 +30,8 @@ def register(subparsers) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
+    """The reconstruction's options; ``with_input`` adds INPUT, -o, --name and --overwrite (the
+    demo has its own input and output folder, which it always replaces)."""
     if with_input:
         p.add_argument("input", type=Path, help="point cloud (ply, xyz, pwn, npy, vg, bvg...) or mesh")
         p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
@@ -48,7 +52,9 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--timings", action="store_true",
                    help="store stage timings in the JSON (then reruns are no longer byte-identical)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    if with_input:
+        p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    add_asset_arguments(p, with_name=with_input)
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,9 @@ class ReconstructOptions:
         timings: store stage timings in the JSON (reruns are then no longer byte-identical).
         quiet: no progress on stderr.
         overwrite: replace existing outputs.
+        name: the model's name (None: the input file's stem).
+        assets: how the parts become assets (units, mass, friction, package, visual...); a mesh
+            input is its own visual unless ``assets.visual`` names another.
     """
 
     seed: int = 0
@@ -79,12 +88,16 @@ class ReconstructOptions:
     timings: bool = False
     quiet: bool = False
     overwrite: bool = False
+    name: str | None = None
+    assets: ExportOptions = ExportOptions()
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "ReconstructOptions":
         return cls(seed=args.seed, clustering=args.clustering, solver=args.solver, config=args.config,
                    time_limit=args.time_limit, formats=parse_formats(args.formats), preview=not args.no_preview,
-                   check=not args.no_check, timings=args.timings, quiet=args.quiet, overwrite=args.overwrite)
+                   check=not args.no_check, timings=args.timings, quiet=args.quiet,
+                   overwrite=getattr(args, "overwrite", False), name=getattr(args, "name", None),
+                   assets=export_options(args))
 
 
 def parse_formats(text: str) -> tuple[str, ...]:
@@ -123,26 +136,28 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
     if not Path(input_path).is_file():
         raise PolysimError(f"{input_path}: no such file")
     try:
-        from exporters import ExportOptions, export, planned_files
+        from exporters import export, planned_files
         from exporters.files import check_writable, safe_name
     except ImportError as exc:
         raise PolysimError(f"the exporters package is not importable ({exc}); reinstall polysim") from exc
 
-    title = name or Path(input_path).name.split(".")[0]  # the model's title; files use its safe form
+    title = name or options.name or Path(input_path).name.split(".")[0]  # the model's title; files use its safe form
     stem = safe_name(title)
     json_path = outdir / f"{stem}.polytopes.json"
     preview_path = outdir / f"{stem}.preview.png"
+    assets = dataclasses.replace(options.assets, overwrite=options.overwrite)
+    if assets.visual is None and Path(input_path).suffix.lower() in MESH_INPUTS:
+        assets = dataclasses.replace(assets, visual=Path(input_path))  # a mesh keeps its own look
     # Refuse before the (long) reconstruction: nothing is computed or written when an output exists.
-    export_options = ExportOptions(overwrite=options.overwrite)
     planned = [json_path, *([preview_path] if options.preview else []),
-               *planned_files(outdir, title, options.formats, export_options)]
+               *planned_files(outdir, title, options.formats, assets)]
     check_writable(planned, options.overwrite)
     progress = Progress(quiet=options.quiet)
     result = reconstruct(input_path, config, seed=options.seed, progress=progress)
     written = {}
     if options.formats:
         with progress.stage("export"):
-            written = export(result.meshes(), outdir, title, formats=options.formats, options=export_options)
+            written = export(result.meshes(), outdir, title, formats=options.formats, options=assets)
     result.write_json(json_path, timings=options.timings)
     if options.preview:
         with progress.stage("preview"):
@@ -154,7 +169,7 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
         with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
             from polysim.checks import quick_check
 
-            report = quick_check(result.meshes())
+            report = quick_check(scaled(result.meshes(), assets.scale))  # in metres, as simulated
         if not options.quiet:
             print(report.table())
     print(summary(result, input_path, report))
@@ -163,7 +178,18 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
         print(f"  preview  {preview_path}")
     for key, path in written.items():
         print(f"  {key:8s} {path}")
+    if "mjcf_scene" in written:
+        print(f"view it: python -m mujoco.viewer --mjcf {written['mjcf_scene']}")
     return 0
+
+
+#: Inputs that are meshes (their own visual); PLY can be either and keeps the union of the parts.
+MESH_INPUTS = (".obj", ".stl", ".off", ".glb", ".gltf")
+
+
+def scaled(meshes, scale: float) -> list:
+    """Copies of ``meshes`` scaled by ``scale`` (metres per input unit)."""
+    return [m.copy().apply_scale(scale) for m in meshes] if scale != 1.0 else list(meshes)
 
 
 def summary(result, input_path, check=None) -> str:
