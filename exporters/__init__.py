@@ -14,6 +14,7 @@ will write) and ``write(prepared, outdir, options)``; ``FORMATS`` below lists th
 
 from __future__ import annotations
 
+import re
 import sys
 from importlib import import_module
 from pathlib import Path
@@ -62,8 +63,8 @@ def planned_files(outdir, name: str, formats: Sequence[str], options: ExportOpti
     paths = [path for fmt in formats for path in FORMATS[fmt].planned(base, outdir, options)]
     if any(FORMATS[fmt].PART_FILES for fmt in formats):
         if prepared is None:
-            paths += sorted((outdir / ASSETS).glob(f"{base}_part*.{options.mesh_format}"))
-            paths += sorted((outdir / ASSETS).glob(f"{base}_visual*"))
+            own = re.compile(rf"{re.escape(base)}_(part\d+\.{options.mesh_format}|visual(\d+)?\.(obj|mtl)|tex\d+\.png)")
+            paths += sorted(p for p in (outdir / ASSETS).glob(f"{base}_*") if own.fullmatch(p.name))
         else:
             paths += [outdir / a for a in prepared.asset_files(options.mesh_format)]
             paths += [outdir / a for a in prepared.visual_files()]

@@ -18,7 +18,7 @@ from .inertia import MassProperties, union_mass_properties
 from .options import ExportOptions
 from .package import check_package
 from .units import scale_warnings
-from .visual import VisualPiece, load_visual, obj_files, piece_names, union_visual
+from .visual import VisualPiece, load_visual, obj_files, piece_names, texture_names, union_visual
 
 ASSETS = "assets"
 
@@ -48,10 +48,20 @@ class Prepared:
         """Part file names relative to the output folder (``assets/<name>.<fmt>``)."""
         return [f"{ASSETS}/{n}.{fmt}" for n in self.names]
 
+    @property
+    def textures(self) -> list[str | None]:
+        """The texture asset name of each visual piece (``assets/<name>.png``), or None."""
+        return texture_names(self.base, self.visual)
+
     def visual_files(self) -> dict[str, bytes]:
-        """The visual's files relative to the output folder (OBJ, MTL, PNG per piece) and their bytes."""
-        return {f"{ASSETS}/{rel}": data for name, piece in zip(self.visual_names, self.visual)
-                for rel, data in obj_files(name, piece).items()}
+        """The visual's files relative to the output folder (OBJ + MTL per piece, one PNG per
+        distinct texture) and their bytes."""
+        files = {}
+        for name, piece, texture in zip(self.visual_names, self.visual, self.textures):
+            files.update({f"{ASSETS}/{rel}": data for rel, data in obj_files(name, piece, texture).items()})
+            if texture is not None:
+                files[f"{ASSETS}/{texture}.png"] = piece.texture
+        return files
 
 
 def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions) -> Prepared:

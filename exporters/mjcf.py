@@ -67,12 +67,13 @@ def object_spec(prep: Prepared, options: ExportOptions, outdir: Path):
         mesh = spec.add_mesh(name=name, file=rel)
         if options.maxhullvert is not None:
             mesh.maxhullvert = int(options.maxhullvert)
-    for name, piece in zip(prep.visual_names, prep.visual):
+    for texture in dict.fromkeys(t for t in prep.textures if t is not None):
+        spec.add_texture(name=texture, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{ASSETS}/{texture}.png")
+    for name, piece, texture in zip(prep.visual_names, prep.visual, prep.textures):
         spec.add_mesh(name=name, file=f"{ASSETS}/{name}.obj")
         material = spec.add_material(name=name, rgba=list(piece.rgba))
-        if piece.texture is not None:
-            spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{ASSETS}/{name}.png")
-            material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+        if texture is not None:
+            material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
             material.rgba = [1.0, 1.0, 1.0, piece.rgba[3]]  # the texture carries the colour
 
     body = spec.worldbody.add_body(name=prep.base, childclass=prep.base)

@@ -44,14 +44,14 @@ def urdf_xml(prep: Prepared, options: ExportOptions) -> bytes:
         key: fmt_floats([i[a, b]]) for key, (a, b) in
         {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1), "iyz": (1, 2), "izz": (2, 2)}.items()
     })
-    for name, piece in zip(prep.visual_names, prep.visual):
+    for name, piece, texture in zip(prep.visual_names, prep.visual, prep.textures):
         visual = etree.SubElement(link, "visual", name=name)
         etree.SubElement(visual, "origin", xyz="0 0 0", rpy="0 0 0")
         etree.SubElement(etree.SubElement(visual, "geometry"), "mesh", filename=_uri(f"{ASSETS}/{name}.obj", options))
         material = etree.SubElement(visual, "material", name=name)
         etree.SubElement(material, "color", rgba=fmt_floats(piece.rgba))
-        if piece.texture is not None:
-            etree.SubElement(material, "texture", filename=_uri(f"{ASSETS}/{name}.png", options))
+        if texture is not None:
+            etree.SubElement(material, "texture", filename=_uri(f"{ASSETS}/{texture}.png", options))
     for name, rel in zip(prep.names, prep.asset_files(options.mesh_format)):
         coll = etree.SubElement(link, "collision", name=name)
         etree.SubElement(coll, "origin", xyz="0 0 0", rpy="0 0 0")

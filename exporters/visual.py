@@ -7,6 +7,7 @@ the convex parts as one mesh, so overlapping parts show no shared faces (no z-fi
 
 from __future__ import annotations
 
+import hashlib
 import io
 import logging
 from dataclasses import dataclass
@@ -53,8 +54,9 @@ def _png(image) -> bytes:
     return out.getvalue()
 
 
-def _material(mesh: trimesh.Trimesh) -> tuple[np.ndarray | None, tuple, bytes | None]:
-    """(uv, rgba, PNG texture) of a trimesh visual; untextured meshes give their main colour."""
+def _material(mesh: trimesh.Trimesh, encoded: dict) -> tuple[np.ndarray | None, tuple, bytes | None]:
+    """(uv, rgba, PNG texture) of a trimesh visual; untextured meshes give their main colour.
+    ``encoded`` caches PNG bytes per image (pieces of one file often share one texture)."""
     visual = mesh.visual
     if isinstance(visual, trimesh.visual.TextureVisuals):
         material = visual.material
@@ -65,7 +67,12 @@ def _material(mesh: trimesh.Trimesh) -> tuple[np.ndarray | None, tuple, bytes | 
             color, image = getattr(material, "diffuse", None), getattr(material, "image", None)
         rgba = tuple(float(c) / 255.0 for c in (color if color is not None else [178, 178, 184, 255]))
         uv = None if visual.uv is None or len(visual.uv) != len(mesh.vertices) else np.asarray(visual.uv, float)
-        return uv, rgba, (_png(image) if image is not None and uv is not None else None)
+        if image is None or uv is None:
+            return uv, rgba, None
+        key = hashlib.sha256(image.tobytes() + repr((image.mode, image.size)).encode()).digest()
+        if key not in encoded:
+            encoded[key] = _png(image)
+        return uv, rgba, encoded[key]
     try:
         rgba = tuple(float(c) / 255.0 for c in visual.main_color)
     except Exception:  # trimesh has no colour for it: grey
@@ -73,23 +80,42 @@ def _material(mesh: trimesh.Trimesh) -> tuple[np.ndarray | None, tuple, bytes | 
     return None, rgba, None
 
 
+def _obj_labels(path: Path) -> list[str]:
+    """The ``o``/``g`` names of an OBJ file in file order (trimesh renames split objects)."""
+    from polysim.io.mesh import read_obj_objects
+
+    try:
+        return [label for label, _ in read_obj_objects(path)]
+    except PolysimError:
+        return []
+
+
 def load_visual(path, scale: float = 1.0) -> tuple[VisualPiece, ...]:
-    """Every mesh of ``path`` with its material, scaled by ``scale`` (metres per unit)."""
+    """Every mesh of ``path`` with its material, in file order, scaled by ``scale`` (metres per
+    unit); OBJ objects keep their ``o``/``g`` names."""
     path = Path(path)
     logging.getLogger("trimesh").setLevel(logging.ERROR)
+    if not path.is_file():
+        raise PolysimError(f"{path}: no such visual mesh")
+    obj = path.suffix.lower() == ".obj"
     try:
-        scene = trimesh.load(str(path), force="scene", process=False)
-        meshes = [(name, scene.geometry[geom].copy(), transform) for name, (transform, geom) in
-                  ((n, scene.graph[n]) for n in scene.graph.nodes_geometry)]
+        scene = trimesh.load(str(path), force="scene", process=False,
+                             **({"split_object": True, "group_material": False} if obj else {}))
+        nodes = {geom: (name, transform) for name, (transform, geom) in
+                 ((n, scene.graph[n]) for n in scene.graph.nodes_geometry)}
+        meshes = [(nodes[geom][0], mesh.copy(), nodes[geom][1]) for geom, mesh in scene.geometry.items()
+                  if geom in nodes]
     except Exception as exc:  # trimesh raises many types on malformed files
         raise PolysimError(f"{path}: cannot read the visual mesh ({type(exc).__name__})") from None
-    pieces, seen = [], set()
-    for name, mesh, transform in sorted(meshes, key=lambda item: item[0]):
+    labels = _obj_labels(path) if obj else []
+    if len(labels) != len(meshes):
+        labels = [name for name, _, _ in meshes]
+    pieces, seen, encoded = [], set(), {}
+    for label, (_, mesh, transform) in zip(labels, meshes):
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             continue
         mesh.apply_transform(transform)
-        uv, rgba, texture = _material(mesh)
-        label = str(getattr(mesh, "metadata", {}).get("name") or name)
+        uv, rgba, texture = _material(mesh, encoded)
         while label in seen:
             label += "_"
         seen.add(label)
@@ -108,24 +134,31 @@ def piece_names(base: str, pieces: Sequence[VisualPiece]) -> list[str]:
     return [f"{base}_visual{i:0{width}d}" for i in range(len(pieces))]
 
 
-def obj_files(name: str, piece: VisualPiece) -> dict[str, bytes]:
-    """``<name>.obj`` (+ ``<name>.mtl`` and ``<name>.png`` for its material): the files of one
-    piece, deterministic text with 9 significant digits."""
+def texture_names(base: str, pieces: Sequence[VisualPiece]) -> list[str | None]:
+    """One texture asset name per piece (None when untextured); equal images share one name,
+    ``<base>_texNN``."""
+    names: dict[bytes, str] = {}
+    for piece in pieces:
+        if piece.texture is not None and piece.texture not in names:
+            names[piece.texture] = f"{base}_tex{len(names):02d}"
+    return [None if p.texture is None else names[p.texture] for p in pieces]
+
+
+def obj_files(name: str, piece: VisualPiece, texture: str | None) -> dict[str, bytes]:
+    """``<name>.obj`` and ``<name>.mtl`` (its material, ``map_Kd <texture>.png`` when textured):
+    the files of one piece, deterministic text with 9 significant digits."""
     lines = ["# polysim visual", f"mtllib {name}.mtl", f"o {safe_name(piece.label)}"]
     lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in piece.vertices]
     faces = piece.faces + 1
+    lines.append(f"usemtl {name}")
     if piece.uv is not None:
         lines += [f"vt {u:.9g} {v:.9g}" for u, v in piece.uv]
-        lines.append(f"usemtl {name}")
         lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in faces]
     else:
-        lines.append(f"usemtl {name}")
         lines += [f"f {a} {b} {c}" for a, b, c in faces]
     r, g, b, a = piece.rgba
     mtl = [f"newmtl {name}", f"Kd {r:.6g} {g:.6g} {b:.6g}", f"d {a:.6g}"]
-    out = {f"{name}.obj": ("\n".join(lines) + "\n").encode("utf-8")}
-    if piece.texture is not None:
-        mtl.append(f"map_Kd {name}.png")
-        out[f"{name}.png"] = piece.texture
-    out[f"{name}.mtl"] = ("\n".join(mtl) + "\n").encode("utf-8")
-    return out
+    if texture is not None:
+        mtl.append(f"map_Kd {texture}.png")
+    return {f"{name}.obj": ("\n".join(lines) + "\n").encode("utf-8"),
+            f"{name}.mtl": ("\n".join(mtl) + "\n").encode("utf-8")}
