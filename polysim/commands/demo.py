@@ -32,6 +32,5 @@ def demo_input() -> Path:
 def run(args: argparse.Namespace) -> int:
     # the demo folder is ours: rerunning it replaces the previous run
     options = dataclasses.replace(ReconstructOptions.from_args(args), overwrite=True)
-    code = reconstruct_to(demo_input(), args.output, options, name="l_bracket")
-    print(f"demo output written to {args.output.resolve()}")
-    return code
+    print(f"demo: writing to {args.output.resolve()}")
+    return reconstruct_to(demo_input(), args.output, options, name="l_bracket")  # ends with how to view it
