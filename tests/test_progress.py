@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import io
 
+import pytest
+
 from polysim.util.progress import Progress
 
 
@@ -53,8 +55,6 @@ def test_quiet_prints_nothing_but_keeps_timings():
 
 
 def test_demo_lists_no_dead_overwrite_flag(capsys):
-    import pytest
-
     from polysim.cli import main
 
     with pytest.raises(SystemExit):
@@ -62,9 +62,8 @@ def test_demo_lists_no_dead_overwrite_flag(capsys):
     assert "--overwrite" not in capsys.readouterr().out  # the demo always replaces its own folder
 
 
+@pytest.mark.slow
 def test_a_logged_reconstruction_has_no_redraws_and_ends_with_how_to_view_it(tmp_path, capsys):
-    import pytest
-
     from polysim.cli import main
     from polysim.commands.demo import demo_input
 
