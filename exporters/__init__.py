@@ -29,7 +29,7 @@ from .common import ASSETS, Prepared, prepare, write_part_files
 from .files import atomic_write, check_writable, safe_name
 from .inertia import MassProperties, union_mass_properties, union_mesh
 from .options import ExportOptions
-from .package import package_xml
+from .package import manifest_to_write, package_xml
 from .parts import read_parts
 
 #: What :func:`export` writes when not told.
@@ -69,7 +69,7 @@ def planned_files(outdir, name: str, formats: Sequence[str], options: ExportOpti
             paths += [outdir / a for a in prepared.asset_files(options.mesh_format)]
             paths += [outdir / a for a in prepared.visual_files()]
     if options.package:
-        paths.append(outdir / "package.xml")
+        paths += manifest_to_write(outdir, options.package)
     return paths
 
 
@@ -101,7 +101,9 @@ def export(
     for fmt in formats:
         written.update(FORMATS[fmt].write(prep, outdir, options))
     if options.package:
-        written["package"] = atomic_write(outdir / "package.xml", package_xml(options.package, prep.title))
+        for path in manifest_to_write(outdir, options.package):
+            atomic_write(path, package_xml(options.package, prep.title))
+        written["package"] = outdir / "package.xml"
     if shared:
         written["assets"] = outdir / ASSETS
     return written

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from lxml import etree
 
@@ -17,6 +18,19 @@ def check_package(name: str) -> str:
         raise PolysimError(f"--package: {name!r} is not a ROS package name (lower case letters, digits "
                            "and _, starting with a letter)")
     return name
+
+
+def manifest_to_write(outdir: Path, name: str) -> list[Path]:
+    """``[outdir/package.xml]``, or ``[]`` when the folder already is package ``name`` (a second
+    object added to the package keeps its manifest)."""
+    path = Path(outdir) / "package.xml"
+    if path.is_file():
+        try:
+            if etree.parse(str(path)).getroot().findtext("name") == name:
+                return []
+        except etree.XMLSyntaxError:
+            pass  # not ours to keep: refused unless overwrite
+    return [path]
 
 
 def package_xml(name: str, title: str) -> bytes:

@@ -114,6 +114,12 @@ def test_package_paths_resolve_in_pybullet_and_yourdfpy_through_the_search_path(
                      options=ExportOptions(package="my_objects"))
     manifest = etree.parse(str(written["package"])).getroot()
     assert manifest.get("format") == "3" and manifest.findtext("name") == "my_objects"
+    second = export(_parts("table"), workspace / "my_objects", "table", formats="urdf",
+                    options=ExportOptions(package="my_objects"))  # a second object joins the package
+    assert second["package"] == written["package"] and (workspace / "my_objects" / "table.urdf").is_file()
+    with pytest.raises(PolysimError, match="package.xml: output exists"):
+        export(_parts("table"), workspace / "my_objects", "chair", formats="urdf",
+               options=ExportOptions(package="other_package"))
     meshes = [m.get("filename") for m in etree.parse(str(written["urdf"])).getroot().iter("mesh")]
     assert meshes and all(m.startswith("package://my_objects/assets/") for m in meshes)
     # loaded from another folder: pybullet finds the URDF on its search path (as pybullet_data's
