@@ -34,7 +34,7 @@ def test_reconstruct_writes_json_preview_and_assets(tmp_path):
     proc = run("reconstruct", demo_input(), "-o", out, "--seed", "3", "--formats", "mjcf,urdf")
     assert proc.returncode == 0, proc.stderr
     assert "2 convex part(s)" in proc.stdout and "time" in proc.stdout
-    assert "[planes]" in proc.stderr and "object [" in proc.stderr  # stage names and the EA bar
+    assert "[planes] done in" in proc.stderr and "\r" not in proc.stderr  # a pipe: one line per stage, no bar
     # the quick physics check: its table, then its verdict in the summary (the exit code stays 0)
     assert "corner" in proc.stdout and re.search(r"^  check    (PASS|FAIL) .*2 part\(s\), 2 drop\(s\)", proc.stdout, re.M)
     doc = json.loads((out / "l_bracket_scan.polytopes.json").read_text())
