@@ -76,6 +76,11 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
     monkeypatch.setattr(polysim.pipeline, "reconstruct", never)
     scan = tmp_path / "my scan ü.ply"
     scan.write_bytes(Path(demo_input()).read_bytes())
+    for bad in (["--visual", str(tmp_path / "missing.obj")], ["--package", "Not A Package"]):
+        assert main(["reconstruct", str(demo_input()), "-o", str(tmp_path / "x"), "--quiet", *bad]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("polysim: error:") and ("missing.obj" in err or "package" in err)
+        assert not (tmp_path / "x").exists()
     for existing in ("my_scan_u.polytopes.json", "my_scan_u.preview.png", "my_scan_u.scene.xml", "assets/my_scan_u_part03.obj"):
         out = tmp_path / existing.replace("/", "_")
         (out / existing).parent.mkdir(parents=True)

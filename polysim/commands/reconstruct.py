@@ -146,6 +146,12 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
     json_path = outdir / f"{stem}.polytopes.json"
     preview_path = outdir / f"{stem}.preview.png"
     assets = dataclasses.replace(options.assets, overwrite=options.overwrite)
+    if assets.visual is not None and not Path(assets.visual).is_file():
+        raise PolysimError(f"{assets.visual}: no such visual mesh")
+    if assets.package:
+        from exporters.package import check_package
+
+        check_package(assets.package)
     if assets.visual is None and Path(input_path).suffix.lower() in MESH_INPUTS:
         assets = dataclasses.replace(assets, visual=Path(input_path))  # a mesh keeps its own look
     # Refuse before the (long) reconstruction: nothing is computed or written when an output exists.
@@ -177,7 +183,7 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
     if options.preview:
         print(f"  preview  {preview_path}")
     for key, path in written.items():
-        print(f"  {key:8s} {path}")
+        print(f"  {'scene' if key == 'mjcf_scene' else key:8s} {path}")
     if "mjcf_scene" in written:
         print(f"view it: python -m mujoco.viewer --mjcf {written['mjcf_scene']}")
     return 0
