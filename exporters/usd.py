@@ -28,6 +28,12 @@ def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:
     return [Path(outdir) / f"{base}.usda"]
 
 
+def prim_name(name: str) -> str:
+    """A USD prim identifier from a safe file name: ``-`` becomes ``_``, a leading digit gets ``_``."""
+    ident = name.replace("-", "_")
+    return f"_{ident}" if ident[:1].isdigit() else ident
+
+
 def _quat(rot: np.ndarray):
     from pxr import Gf
 
@@ -53,10 +59,11 @@ def usda_text(prep: Prepared, options: ExportOptions) -> str:
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade
 
     stage = Usd.Stage.CreateInMemory(f"{prep.base}.usda")
+    top = f"/{prim_name(prep.base)}"
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     UsdPhysics.SetStageKilogramsPerUnit(stage, 1.0)
-    root = UsdGeom.Xform.Define(stage, f"/{prep.base}")
+    root = UsdGeom.Xform.Define(stage, top)
     stage.SetDefaultPrim(root.GetPrim())
     root.GetPrim().SetMetadata("kind", "component")
     body = UsdPhysics.RigidBodyAPI.Apply(root.GetPrim())
@@ -70,25 +77,26 @@ def usda_text(prep: Prepared, options: ExportOptions) -> str:
     mass.CreateDiagonalInertiaAttr(Gf.Vec3f(*[float(v) for v in moments]))
     mass.CreatePrincipalAxesAttr(_quat(axes))
 
-    looks = UsdGeom.Scope.Define(stage, f"/{prep.base}/materials")
+    root.GetPrim().SetDisplayName(prep.title)
+    looks = UsdGeom.Scope.Define(stage, f"{top}/materials")
     physics = UsdShade.Material.Define(stage, f"{looks.GetPath()}/physics")
     friction = UsdPhysics.MaterialAPI.Apply(physics.GetPrim())
     friction.CreateStaticFrictionAttr(float(options.friction[0]))
     friction.CreateDynamicFrictionAttr(float(options.friction[0]))
     friction.CreateRestitutionAttr(0.0)
 
-    UsdGeom.Scope.Define(stage, f"/{prep.base}/collision")
+    UsdGeom.Scope.Define(stage, f"{top}/collision")
     for name, part in zip(prep.names, prep.parts):
-        mesh = _mesh(stage, f"/{prep.base}/collision/{name}", np.asarray(part.vertices), np.asarray(part.faces))
+        mesh = _mesh(stage, f"{top}/collision/{prim_name(name)}", np.asarray(part.vertices), np.asarray(part.faces))
         mesh.CreatePurposeAttr(UsdGeom.Tokens.guide)
         UsdPhysics.CollisionAPI.Apply(mesh.GetPrim())
         UsdPhysics.MeshCollisionAPI.Apply(mesh.GetPrim()).CreateApproximationAttr(UsdPhysics.Tokens.convexHull)
         UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(
             physics, UsdShade.Tokens.weakerThanDescendants, "physics")
 
-    UsdGeom.Scope.Define(stage, f"/{prep.base}/visual")
+    UsdGeom.Scope.Define(stage, f"{top}/visual")
     for name, piece in zip(prep.visual_names, prep.visual):
-        mesh = _mesh(stage, f"/{prep.base}/visual/{name}", piece.vertices, piece.faces)
+        mesh = _mesh(stage, f"{top}/visual/{prim_name(name)}", piece.vertices, piece.faces)
         mesh.CreateDisplayColorAttr([Gf.Vec3f(*piece.rgba[:3])])
         if piece.uv is not None:
             st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,

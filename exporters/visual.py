@@ -65,7 +65,7 @@ def _material(mesh: trimesh.Trimesh, encoded: dict) -> tuple[np.ndarray | None, 
             image = material.baseColorTexture
         else:
             color, image = getattr(material, "diffuse", None), getattr(material, "image", None)
-        rgba = tuple(float(c) / 255.0 for c in (color if color is not None else [178, 178, 184, 255]))
+        rgba = GREY if color is None else tuple(float(c) / 255.0 for c in color)
         uv = None if visual.uv is None or len(visual.uv) != len(mesh.vertices) else np.asarray(visual.uv, float)
         if image is None or uv is None:
             return uv, rgba, None

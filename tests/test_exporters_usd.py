@@ -68,3 +68,12 @@ def test_fixed_object_is_kinematic_and_bytes_repeat(tmp_path):
     assert a["usd"].read_bytes() == b["usd"].read_bytes()
     stage = Usd.Stage.Open(str(a["usd"]))
     assert UsdPhysics.RigidBodyAPI(stage.GetDefaultPrim()).GetKinematicEnabledAttr().Get() is True
+
+
+def test_hostile_names_become_valid_prim_paths(tmp_path):
+    written = export(_parts("l_bracket"), tmp_path, '3d-scan <ü> "x"', formats="usd")
+    stage = Usd.Stage.Open(str(written["usd"]))
+    root = stage.GetDefaultPrim()
+    assert root.GetName() == "_3d-scan_u_x".replace("-", "_") and root.GetDisplayName() == '3d-scan <ü> "x"'
+    assert len([p for p in stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI)]) == 2
+    assert validation_errors(stage) == []
