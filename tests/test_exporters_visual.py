@@ -4,7 +4,6 @@ materials and textures (OBJ+MTL, glTF), and ``--visual`` overrides both."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import mujoco
