@@ -25,7 +25,7 @@ from polysim.errors import PolysimError
 
 from .common import ASSETS, Prepared, prepare, write_part_files
 from .files import check_writable, safe_name
-from .inertia import MassProperties, union_mass_properties, union_mesh
+from polysim.geometry.mass import MassProperties, hull_union_mesh as union_mesh, union_mass_properties
 from .options import ExportOptions
 from .parts import read_parts
 

@@ -13,7 +13,8 @@ from polysim.errors import PolysimError
 
 from .files import atomic_write, display_name, mesh_bytes, part_names, safe_name
 from .hulls import prepare_parts
-from .inertia import MassProperties, union_mass_properties
+from polysim.geometry.mass import MassProperties, union_mass_properties
+from polysim.util.text import fmt_floats  # noqa: F401  (the writers' number format)
 from .options import ExportOptions
 
 ASSETS = "assets"
@@ -61,11 +62,6 @@ def write_part_files(prep: Prepared, outdir: Path, fmt: str) -> list[Path]:
     for mesh, name, rel in zip(prep.parts, prep.names, prep.asset_files(fmt)):
         paths.append(atomic_write(Path(outdir) / rel, mesh_bytes(mesh, fmt, name)))
     return paths
-
-
-def fmt_floats(values) -> str:
-    """Space-separated floats with 9 significant digits (XML attribute form)."""
-    return " ".join(f"{float(v) + 0.0:.9g}" for v in np.ravel(values))  # + 0.0: no "-0"
 
 
 def body_position(prep: Prepared, options: ExportOptions) -> np.ndarray:

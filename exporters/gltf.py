@@ -19,7 +19,7 @@ import trimesh
 
 from .common import Prepared
 from .files import atomic_write
-from .inertia import union_mesh
+from polysim.geometry.mass import hull_union_mesh
 from .options import ExportOptions
 
 # Z-up (MuJoCo, URDF) to glTF's Y-up: x stays, up (z) becomes y, y becomes -z.
@@ -100,7 +100,7 @@ def gltf_document(prep: Prepared, options: ExportOptions) -> tuple[dict, bytes]:
             "OMI_physics_body": {"collider": {"shape": len(shapes) - 1}}}})
         root["children"].append(index)
     if options.ucx:  # Unreal pairs UCX_<name>_NN colliders with the render mesh <name>
-        union = union_mesh(prep.parts)
+        union = hull_union_mesh(prep.parts)
         meshes.append(buf.mesh(union.vertices @ rot.T, union.faces, prep.base))
         nodes.append({"name": prep.base, "mesh": len(meshes) - 1})
         root["children"].append(len(nodes) - 1)

@@ -8,7 +8,7 @@ from lxml import etree
 
 from .common import ASSETS, Prepared, fmt_floats
 from .files import atomic_write, mesh_bytes
-from .inertia import union_mesh
+from polysim.geometry.mass import hull_union_mesh
 from .options import ExportOptions
 
 
@@ -55,6 +55,6 @@ def write(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Pat
     """Write ``<name>.urdf`` and ``assets/<name>_visual.obj`` (the part files are written once by
     ``export``); returns ``{"urdf": path}``."""
     path = Path(outdir) / f"{prep.base}.urdf"
-    atomic_write(Path(outdir) / visual_file(prep.base), mesh_bytes(union_mesh(prep.parts), "obj", prep.base))
+    atomic_write(Path(outdir) / visual_file(prep.base), mesh_bytes(hull_union_mesh(prep.parts), "obj", prep.base))
     atomic_write(path, urdf_xml(prep, options))
     return {"urdf": path}

@@ -38,7 +38,6 @@ import numpy as np
 from polysim.solvers.problem import ClusterProblem, PolytopeCandidate, Solver
 from polysim.util.deadline import Deadline
 from polysim.errors import PolysimError
-from polysim.geometry.polytope import Polytope
 from polysim.geometry.vertices import polytope_of
 from polysim.stages.volume import grid_for, grid_nodes
 

@@ -15,13 +15,27 @@ really crosses them) count their fractions as inside and outside volume.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # the arrangement imports this module (it refines inside cells)
-    from polysim.solvers.exact.arrangement import Arrangement, Cell
+
+class Cell(Protocol):
+    """What labelling reads of an arrangement cell (``arrangement.Cell``, which imports this module)."""
+
+    weights: np.ndarray  # quadrature weights
+    values: np.ndarray  # the target's signed distance at the quadrature points
+    mixed: bool  # the target surface crosses the cell
+    votes: np.ndarray  # (inside, outside) surface-point votes
+    volume: float
+
+
+class Arrangement(Protocol):
+    """What labelling reads of an arrangement: its cells."""
+
+    cells: Sequence[Cell]
 
 #: A vote labels a pure cell only when (majority - minority) / count reaches this (fraction) ...
 DECISIVE_VOTE = 0.5
@@ -59,7 +73,7 @@ class Labels:
         return float(self.inside_part.sum())
 
 
-def inside_fraction(cell: "Cell") -> float:
+def inside_fraction(cell: Cell) -> float:
     """Fraction of the cell's volume where the target is inside (signed distance < 0)."""
     total = float(cell.weights.sum())
     return float(cell.weights[cell.values < 0.0].sum() / total) if total > 0 else 0.0
@@ -78,14 +92,14 @@ def inside_rule(fraction: np.ndarray, mixed: np.ndarray, votes: np.ndarray, thre
     return inside, np.where(voted, vote_conf, np.abs(2.0 * fraction - 1.0))
 
 
-def cell_is_inside(cell: "Cell", threshold: float, min_votes: int) -> bool:
+def cell_is_inside(cell: Cell, threshold: float, min_votes: int) -> bool:
     """:func:`inside_rule` for one cell (the arrangement refines inside cells before labelling)."""
     inside, _ = inside_rule(np.array([inside_fraction(cell)]), np.array([cell.mixed]),
                             np.array([cell.votes]), threshold, min_votes)
     return bool(inside[0])
 
 
-def label_cells(arrangement: "Arrangement", threshold: float, min_votes: int) -> Labels:
+def label_cells(arrangement: Arrangement, threshold: float, min_votes: int) -> Labels:
     """Inside fraction, label and confidence of every cell (``threshold`` is a fraction; see
     :func:`inside_rule`)."""
     cells = arrangement.cells

@@ -9,7 +9,6 @@ cluster of its nearest sample.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
@@ -17,11 +16,10 @@ from scipy.spatial import cKDTree
 from sklearn.cluster import KMeans
 
 from polysim.util.progress import Progress
+from polysim.stages.clustering.config import ClusterConfig
 from polysim.stages.structure import StructuredCloud
 from polysim.stages.clustering.visibility import approximate_surface, view_points, visibility_matrix
 
-if TYPE_CHECKING:
-    from polysim.stages.clustering import ClusterConfig
 
 
 def farthest_point_sample(points: np.ndarray, k: int, start: int) -> np.ndarray:
@@ -156,7 +154,7 @@ class LosResult:
     quality: dict[int, float]
 
 
-def los_clustering(structured: StructuredCloud, planes: np.ndarray, config: "ClusterConfig",
+def los_clustering(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig,
                    rng: np.random.Generator, progress: Progress | None = None) -> LosResult:
     """LoS clustering of O_s (see module doc); stages timed as clustering.affinity/eigen/k_search."""
     progress = progress or Progress(quiet=True)

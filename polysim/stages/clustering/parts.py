@@ -25,7 +25,8 @@ import numpy as np
 from polysim.errors import PolysimError
 from polysim.solvers.exact import ExactConfig, solve_cluster
 from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES, build_problems
-from polysim.stages.clustering import ClusterConfig, cluster
+from polysim.stages.clustering.config import ClusterConfig, canonical_labels, plane_sets
+from polysim.stages.clustering.wcseg import wcseg_clustering
 from polysim.stages.structure import StructuredCloud
 from polysim.stages.volume import VolumeConfig
 from polysim.util.progress import Progress
@@ -63,8 +64,9 @@ def parts_clustering(structured: StructuredCloud, planes: np.ndarray, config: Cl
         groups = [(-1, np.ones(len(pts), dtype=bool), np.arange(len(planes), dtype=np.int64))]
     else:
         with progress.stage("clustering.split"):
-            split = cluster(structured, planes, ClusterConfig(method="wcseg"), rng)
-        groups = [(c, split.labels == c, split.plane_sets[c]) for c in range(split.count)]
+            split = canonical_labels(wcseg_clustering(structured, planes, ClusterConfig(method="wcseg"), rng).labels)
+            sets = plane_sets(structured, split, int(split.max()) + 1)
+        groups = [(c, split == c, sets[c]) for c in range(len(sets))]
     with progress.stage("clustering.volume"):
         problems = build_problems(structured, planes, groups, volume, margin, diag)
     with progress.stage("clustering.solve"):

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -26,12 +25,11 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from polysim.util.progress import Progress
+from polysim.stages.clustering.config import ClusterConfig
 from polysim.stages.structure import PLANAR, StructuredCloud
 from polysim.stages.clustering.los import proportional_resample
 from polysim.stages.clustering.visibility import SurfaceApproximation, approximate_surface, view_points, visibility_matrix
 
-if TYPE_CHECKING:
-    from polysim.stages.clustering import ClusterConfig
 
 
 def knn_edges(points: np.ndarray, k: int) -> np.ndarray:
@@ -171,7 +169,7 @@ class WcsegResult:
     sdf: np.ndarray
 
 
-def wcseg_clustering(structured: StructuredCloud, planes: np.ndarray, config: "ClusterConfig",
+def wcseg_clustering(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig,
                      rng: np.random.Generator, progress: Progress | None = None) -> WcsegResult:
     """WCSEG of O_s (see module doc); stages timed as clustering.oversegment/.visibility/.merge."""
     progress = progress or Progress(quiet=True)

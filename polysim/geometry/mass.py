@@ -35,7 +35,7 @@ class MassProperties:
         return moments, axes
 
 
-def union_mesh(parts: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
+def hull_union_mesh(parts: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
     """The boolean union of the parts' convex hulls as one closed mesh (manifold3d, float64)."""
     solids = []
     for part in parts:
@@ -55,7 +55,7 @@ def union_mass_properties(
     the density is chosen so the union weighs exactly that. Two unit cubes offset by 0.5 give a
     volume of 1.5, not 2: the overlap is counted once.
     """
-    union = union_mesh(parts)
+    union = hull_union_mesh(parts)
     volume = float(union.volume)
     if not volume > 0:
         raise PolysimError("union: the parts enclose no volume")
