@@ -4,15 +4,15 @@ Per case and method (LoS with L_rw, LoS with L_sym, WCSEG, parts of the exact so
 count, the adjusted Rand index against the true parts (on structured points that lie on exactly
 one part; where parts overlap or touch any of them is right), and the stage times. Cases: every
 test solid through the real pipeline (sample_surface → extract_planes → structure), every test
-solid through a ground-truth structuring (exact planes, no noise; ``tests/structured_fixtures``),
+solid through a ground-truth structuring (exact planes, no noise; ``polysim.evaluation.structured``),
 and the real files (no part labels: count only). Single-threaded BLAS/OpenMP throughout.
 
 Speed: the LoS affinity of exactly 3000 resampled points (box: every pair passes the normal test,
 the worst case), the eigen-solve and the k search, in seconds and as a ratio to a baseline measured
 in the same run (a 3000 x 3000 float64 matrix product, single-threaded).
 
-    /work/venv/bin/python benchmarks/bench_clustering.py
-    /work/venv/bin/python benchmarks/bench_clustering.py --solids box l_bracket --sources pipeline
+    /work/venv/bin/python -m benchmarks.bench_clustering
+    /work/venv/bin/python -m benchmarks.bench_clustering --solids box l_bracket --sources pipeline
 
 Writes ``benchmarks/results/clustering.md`` and ``clustering.json`` (atomically) and prints them.
 """
@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
+
 import time
 from pathlib import Path
 
@@ -41,8 +41,7 @@ from polysim.stages.structure import structure
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", ROOT.parent / "shared" / "data"))
 RESULTS = ROOT / "benchmarks" / "results"
-sys.path.insert(0, str(ROOT / "tests"))
-from structured_fixtures import solid_structured  # noqa: E402
+from polysim.evaluation.structured import solid_structured  # noqa: E402
 
 NOISE = 0.003  # fraction of the diagonal (the project's judged configuration)
 N_POINTS = 30_000

@@ -1,8 +1,8 @@
 """Exact solver benchmark (issue 9): cells, candidates, parts, IoU and time per test solid, and the
 EA beside the exact solver through ``polysim.reconstruct``; Markdown + JSON in benchmarks/results/.
 
-    /work/venv/bin/python benchmarks/bench_exact.py            # everything
-    /work/venv/bin/python benchmarks/bench_exact.py --quick    # true planes + stages, no pipeline runs
+    /work/venv/bin/python -m benchmarks.bench_exact            # everything
+    /work/venv/bin/python -m benchmarks.bench_exact --quick    # true planes + stages, no pipeline runs
 
 Sections:
   true      TRUE surface planes, exact target volume (signed distance to the ground-truth union),
@@ -26,11 +26,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
-sys.path.insert(0, str(REPO / "benchmarks"))
-
-from bench_reconstruct import run_case, synthetic_case  # noqa: E402
+from benchmarks.bench_reconstruct import run_case, synthetic_case  # noqa: E402
 from polysim.solvers.problem import ClusterProblem  # noqa: E402
 from polysim.solvers.exact import ExactConfig, solve_cluster, solve_detailed  # noqa: E402
 from polysim.evaluation.metrics import volume_iou  # noqa: E402
@@ -39,7 +35,7 @@ from polysim.stages.planes import extract_planes  # noqa: E402
 from polysim.evaluation.shapes import SOLIDS, get_solid  # noqa: E402
 from polysim.stages.structure import structure  # noqa: E402
 from polysim.stages.volume import build_target_volume  # noqa: E402
-from test_exact import exact_target_volume, true_problem  # noqa: E402
+from polysim.evaluation.structured import exact_target_volume, true_problem  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results"
 PIPELINE_VARIANTS = {
@@ -129,7 +125,7 @@ def _write(path: Path, text: str) -> None:
 
 def markdown(report: dict) -> str:
     out = ["# Exact solver benchmark (issue 9)", "",
-           "Reproduce: `/work/venv/bin/python benchmarks/bench_exact.py`. Times are seconds on the shared",
+           "Reproduce: `/work/venv/bin/python -m benchmarks.bench_exact`. Times are seconds on the shared",
            "2-core machine (indicative only; ratios are measured in the same run).", ""]
     for section, title in (("true", "True planes, exact target volume"),
                            ("stages", "Real stages (planes/structure/volume), 0.3 % noise, 1 % outliers, rigid transform")):

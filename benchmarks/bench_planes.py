@@ -6,8 +6,8 @@ stage, peak traced memory, and the time of both stages as a ratio to a baseline 
 run on the same points (a cKDTree build + 10-NN query). The growth check reports
 time / (n log n) relative to the smallest size of each solid.
 
-    /work/venv/bin/python benchmarks/bench_planes.py                 # default suite
-    /work/venv/bin/python benchmarks/bench_planes.py --sizes 10000 50000 --solids box l_bracket
+    /work/venv/bin/python -m benchmarks.bench_planes                 # default suite
+    /work/venv/bin/python -m benchmarks.bench_planes --sizes 10000 50000 --solids box l_bracket
 
 Writes ``benchmarks/results/planes.md`` and ``planes.json`` (atomically) and prints the table.
 """
@@ -28,7 +28,8 @@ from scipy.spatial import cKDTree
 from polysim.util.atomic import atomic_write
 from polysim.geometry.cloud import PointCloud
 from polysim.io import load
-from polysim.stages.planes import PlaneConfig, extract_planes, match_planes
+from polysim.evaluation.planes import match_planes  # noqa: E402
+from polysim.stages.planes import PlaneConfig, extract_planes
 from polysim.evaluation.shapes import SOLIDS, get_solid, sample_surface
 from polysim.stages.structure import structure
 

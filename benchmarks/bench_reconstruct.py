@@ -1,8 +1,8 @@
 """End-to-end reconstruction benchmark: every test solid (noise, outliers, rigid transform) and the
 real files, for the default pipeline and the paper's variants; Markdown + JSON in benchmarks/results/.
 
-    /work/venv/bin/python benchmarks/bench_reconstruct.py            # everything
-    /work/venv/bin/python benchmarks/bench_reconstruct.py --quick    # default variant, one seed
+    /work/venv/bin/python -m benchmarks.bench_reconstruct            # everything
+    /work/venv/bin/python -m benchmarks.bench_reconstruct --quick    # default variant, one seed
 
 Targets (issue 5): exact part count on >= 90% of synthetic cases, IoU >= 0.95 on every case (mean
 >= 0.97), mean surface distance <= 0.3% of the diagonal, median time <= 10 s; real data:
@@ -24,8 +24,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
 from polysim.errors import PolysimError  # noqa: E402
 from polysim.solvers.ea import EvolveConfig  # noqa: E402
 from polysim.evaluation.metrics import surface_distance, volume_iou  # noqa: E402
@@ -41,9 +39,9 @@ VARIANTS = {
     # name: (config, what it is)
     "default": (Config(), "whole object, EA, object volume from oriented points"),
     "object-poisson": (Config(volume=VolumeConfig(surface="poisson")), "as default, volume from a Poisson mesh of O_s"),
-    "paper-los": (Config(evolve=EvolveConfig(scope="cluster"), volume=VolumeConfig(source="cluster", surface="poisson")),
+    "paper-los": (Config(scope="cluster", volume=VolumeConfig(source="cluster", surface="poisson")),
                   "paper: LoS clusters, per-cluster Poisson volume, EA per cluster"),
-    "clusters-objvol": (Config(evolve=EvolveConfig(scope="cluster")), "LoS clusters, object volume, EA per cluster"),
+    "clusters-objvol": (Config(scope="cluster"), "LoS clusters, object volume, EA per cluster"),
     "exact": (Config(solver="exact"), "exact solver (polysim.solvers.exact), scope auto: whole object up to 24 planes"),
 }
 REAL = [
@@ -139,7 +137,7 @@ def main() -> int:
         config = VARIANTS[variant][0]
         rows = []
         for name in solids:
-            for seed in range(min(seeds, args.cluster_seeds) if config.evolve.scope == "cluster" else seeds):
+            for seed in range(min(seeds, args.cluster_seeds) if config.scope == "cluster" else seeds):
                 solid, cloud = synthetic_case(name, seed)
                 row = run_case(cloud, config, reference=solid, expected=solid.part_count)
                 row.update(solid=name, seed=seed)

@@ -8,9 +8,9 @@ true solid and what downsampling did (``cloud.meta["downsample"]`` of the result
 downsamples). A 30k-point scan of the same solid, run the same way, is the baseline: times are
 reported as ratios to it. Issue 10's target: 1M points complete with peak memory <= 4 GB.
 
-    /work/venv/bin/python benchmarks/bench_reliability.py                       # 1M and 5M
-    /work/venv/bin/python benchmarks/bench_reliability.py --sizes 1000000 --solid house
-    /work/venv/bin/python benchmarks/bench_reliability.py --downsample 100000   # downsample first
+    /work/venv/bin/python -m benchmarks.bench_reliability                       # 1M and 5M
+    /work/venv/bin/python -m benchmarks.bench_reliability --sizes 1000000 --solid house
+    /work/venv/bin/python -m benchmarks.bench_reliability --downsample 100000   # downsample first
                                                        # (polysim.io.downsample), for a pipeline that does not
 
 Writes ``benchmarks/results/reliability.md`` and ``reliability.json`` (atomically), prints the table.

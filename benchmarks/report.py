@@ -1,8 +1,8 @@
 """The benchmark report: ``report.md``, ``results.json`` and PNG plots from the run records.
 
 Targets of issues 5 and 9 are evaluated here and shown as pass/fail rows (never dropped when they
-fail). ``python benchmarks/report.py [DIR]`` rebuilds the report from ``DIR/runs/*.json`` without
-rerunning anything; ``python benchmarks/report.py --compare DIR_A DIR_B`` checks that two runs agree
+fail). ``python -m benchmarks.report [DIR]`` rebuilds the report from ``DIR/runs/*.json`` without
+rerunning anything; ``python -m benchmarks.report --compare DIR_A DIR_B`` checks that two runs agree
 (quality columns exactly, times and memory as ratios).
 """
 
@@ -320,7 +320,7 @@ def _summary_row(s: dict) -> list:
 def markdown(records, meta, targ, scal) -> str:
     methods = [m for m in POLYSIM + PEERS + ("oracle",) if any(r["method"] == m for r in records)]
     lines = ["# polysim benchmark", ""]
-    lines.append(f"Command: `{meta.get('command', 'python benchmarks/run.py')}` · code: {meta.get('source', '?')} · "
+    lines.append(f"Command: `{meta.get('command', 'python -m benchmarks.run')}` · code: {meta.get('source', '?')} · "
                  f"{meta.get('date', '')} · {meta.get('cpus', '?')} CPUs, {meta.get('threads', 1)} thread(s) per run, "
                  f"{meta.get('jobs', 1)} run(s) at once · wall {meta.get('wall_seconds', 0) / 60:.1f} min · "
                  f"machine load average (5 min) at start/end: {meta.get('load_average', '?')} "

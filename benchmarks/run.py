@@ -1,6 +1,6 @@
 """The benchmark: polysim and its peers on the same clouds, one command, one report.
 
-    python benchmarks/run.py [--quick] [--out DIR] [--methods M1,M2] [--cases PATTERN ...] [--jobs 1]
+    python -m benchmarks.run [--quick] [--out DIR] [--methods M1,M2] [--cases PATTERN ...] [--jobs 1]
 
 Every (case, method) runs in its own Python subprocess (``--worker``) so that its peak memory is
 that process's ``ru_maxrss`` and a crash or timeout of one method cannot take the run down. Each
@@ -29,10 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-
-import cases as cases_mod  # noqa: E402  (benchmarks/ is a folder of scripts, not a package)
+from benchmarks import cases as cases_mod  # noqa: E402
 
 DEFAULT_OUT = HERE / "results"
 POLYSIM_METHODS = ("polysim-ea", "polysim-exact")
@@ -100,14 +97,14 @@ def launch(case, method: str, out: Path, timeout: float, threads: int, check: bo
     dest = run_file(out, case, method)
     log = dest.with_suffix(".log")
     spec = {"case": case.to_dict(), "method": method, "check": check}
-    env = dict(os.environ)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH")) if p))
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
         env[var] = str(threads)
     dest.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with open(log, "w") as fh:
         try:
-            proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec), str(dest)],
+            proc = subprocess.run([sys.executable, "-m", "benchmarks.run", "--worker", json.dumps(spec), str(dest)],
                                   stdout=fh, stderr=subprocess.STDOUT, env=env, timeout=timeout)
             status = None if proc.returncode == 0 else f"worker exited with code {proc.returncode}"
         except subprocess.TimeoutExpired:
@@ -157,7 +154,7 @@ def _polysim(built, solver: str, seed: int):
 
 
 def _peer(built, method: str):
-    import peers
+    from benchmarks import peers
 
     stages: dict[str, float] = {}
     if method == "coacd-exact":
@@ -307,12 +304,12 @@ def run_snapshot(argv: list[str], rev: str, out: Path) -> int:
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
             tar.extractall(snap, filter="data")
         env = dict(os.environ, POLYSIM_SHARED_DATA=str(cases_mod.DATA_DIR), POLYSIM_BENCH_SOURCE=f"commit {commit}",
-                   POLYSIM_BENCH_COMMAND="python benchmarks/run.py " + " ".join(argv),
+                   POLYSIM_BENCH_COMMAND="python -m benchmarks.run " + " ".join(argv),
                    PYTHONPATH=os.pathsep.join(p for p in (snap, os.environ.get("PYTHONPATH")) if p))
         rest = [a for i, a in enumerate(argv) if not a.startswith("--snapshot")
                 and not (i and argv[i - 1] == "--snapshot" and a == rev)]
-        cmd = [sys.executable, str(Path(snap) / "benchmarks" / "run.py"), *rest, "--out", str(out)]
-        return subprocess.run(cmd, env=env).returncode
+        cmd = [sys.executable, "-m", "benchmarks.run", *rest, "--out", str(Path(out).resolve())]
+        return subprocess.run(cmd, env=env, cwd=snap).returncode
 
 
 def _source() -> str:
@@ -374,9 +371,9 @@ def main(argv: list[str] | None = None) -> int:
 
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         records = list(pool.map(one, enumerate(pairs)))
-    import report
+    from benchmarks import report
 
-    command = os.environ.get("POLYSIM_BENCH_COMMAND") or "python benchmarks/run.py " + " ".join(argv)
+    command = os.environ.get("POLYSIM_BENCH_COMMAND") or "python -m benchmarks.run " + " ".join(argv)
     meta = {"command": command, "source": _source(),
             "quick": args.quick, "methods": methods, "jobs": args.jobs, "threads": args.threads,
             "wall_seconds": time.perf_counter() - t_start,

@@ -1,6 +1,6 @@
 """The benchmark suite cannot silently rot: a reduced ``--quick`` run end to end, asserted loosely.
 
-One subprocess run of ``benchmarks/run.py`` (box only: polysim EA and exact, CoACD on the exact
+One subprocess run of ``python -m benchmarks.run`` (box only: polysim EA and exact, CoACD on the exact
 mesh, and the ground-truth "oracle" that proves the scoring), then checks on its files. Heavy
 numbers belong to the full benchmark, not here.
 """
@@ -15,12 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-sys.path.insert(0, str(BENCH))
+from benchmarks import cases, report, run
 
-import cases  # noqa: E402
-import report  # noqa: E402
-import run  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
+
 
 METHODS = "polysim-ea,polysim-exact,coacd-exact,oracle"
 
@@ -28,8 +26,8 @@ METHODS = "polysim-ea,polysim-exact,coacd-exact,oracle"
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("bench")
-    proc = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--out", str(out), "--methods", METHODS,
-                           "--cases", "box"], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.run", "--quick", "--out", str(out), "--methods", METHODS,
+                           "--cases", "box"], capture_output=True, text=True, timeout=600, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, json.loads((out / "results.json").read_text())
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 from sklearn.metrics import adjusted_rand_score
-from structured_fixtures import structured
+from polysim.evaluation.structured import structured
 from threadpoolctl import threadpool_limits
 
 from polysim.stages.clustering import ClusterConfig, Clusters, cluster, plane_sets

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from polysim.solvers.problem import ClusterProblem, PolytopeCandidate
 from polysim.util.deadline import Deadline
-from polysim.solvers.ea import ClusterFitness, EvolveConfig, _Operators, evolve_cluster, polish, polytope_of
+from polysim.solvers.ea import ClusterFitness, EvolveConfig, Operators, evolve_cluster, polish, polytope_of
 from polysim.stages.filter import FilterConfig, filter_candidates
 from polysim.geometry.polytope import Polytope
 from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
@@ -140,7 +140,7 @@ def test_planes_are_oriented_around_a_seed_inside_the_part(tilted_l):
     assert len(fit.oriented) == 2 * len(fit.pool)  # both signs are available to the search
     # outward planes: the whole solid is inside the six outer ones (the two notch planes may flip)
     assert sum(fit.primary[p] == 1 for p in fit.pool) >= 6
-    ops = _Operators(fit, EvolveConfig(), np.random.default_rng(0))
+    ops = Operators(fit, EvolveConfig(), np.random.default_rng(0))
     for _ in range(20):
         key = ops.random_polytope()
         centre = fit.interior_point(key)

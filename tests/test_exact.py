@@ -10,7 +10,6 @@ import io
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from polysim.solvers.problem import ClusterProblem
 from polysim.errors import PolysimError
@@ -21,41 +20,8 @@ from polysim.solvers.exact.selection import select_cover
 from polysim.evaluation.metrics import volume_iou
 from polysim.geometry.polytope import Polytope
 from polysim.util.progress import Progress
-from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, sample_surface, sample_triangles
-from polysim.stages.volume import TargetVolume, grid_for, grid_nodes
-from structured_fixtures import solid_structured
-
-
-def exact_target_volume(solid: TestSolid, cells_per_diagonal: int = 40, margin: float = 0.1) -> TargetVolume:
-    """Signed distance to the solid's true union on a grid, negative inside: the sign from the
-    parts themselves (exact), the magnitude from a k-d tree of dense samples of the union's
-    boundary (error below a quarter of the grid step)."""
-    mesh = solid.union_mesh()
-    lo, hi = solid.bounds
-    diag = solid.diagonal
-    step = diag / cells_per_diagonal
-    origin, shape = grid_for(lo - margin * diag, hi + margin * diag, step)
-    nodes = grid_nodes(origin, step, shape)
-    count = int(mesh.area / (step / 3.0) ** 2 * 2.0)
-    samples, _ = sample_triangles(mesh.vertices, mesh.faces, count, np.random.default_rng(0))
-    dist, _ = cKDTree(np.vstack([samples, mesh.vertices])).query(nodes)
-    inside = np.zeros(len(nodes), dtype=bool)
-    for part in solid.parts:  # few parts, each test vectorised over the nodes
-        inside |= part.contains(nodes)
-    return TargetVolume(origin=origin, spacing=float(step), values=np.where(inside, -dist, dist).reshape(shape))
-
-
-def true_problem(solid: TestSolid, n_points: int = 6000, volume: TargetVolume | None = None) -> ClusterProblem:
-    """A whole-object problem with the solid's true planes, exact volume and surface samples."""
-    cloud = sample_surface(solid, n_points, random_state=0)
-    planes = solid.surface_planes
-    lo, hi = solid.bounds
-    diag = solid.diagonal
-    return ClusterProblem(
-        index=-1, points=cloud.points, normals=cloud.normals, plane_ids=np.arange(len(planes)),
-        planes=planes, adjacency=np.ones((len(planes), len(planes)), dtype=bool),
-        volume=exact_target_volume(solid) if volume is None else volume,
-        epsilon=0.005 * diag, bounds=np.stack([lo - 0.05 * diag, hi + 0.05 * diag]))
+from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, sample_surface
+from polysim.evaluation.structured import exact_target_volume, solid_structured, true_problem
 
 
 @pytest.fixture(scope="module")

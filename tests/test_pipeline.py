@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,8 +71,7 @@ def test_same_seed_same_bytes(bracket):
 
 
 def test_the_exact_solver_gives_the_same_bytes_for_any_seed():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import cases  # the benchmark's judged chair: its RANSAC planes move by ~1e-9 with the seed
+    from benchmarks import cases  # the benchmark's judged chair: its RANSAC planes move by ~1e-9 with the seed
 
     case = next(c for c in cases.all_cases() if c.id == "chair/n0.003/o0.01/30k")
     cloud = cases.build_case(case).cloud

@@ -10,7 +10,8 @@ import pytest
 from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError
 from polysim.io import load
-from polysim.stages.planes import PlaneConfig, Planes, extract_planes, fit_plane, match_planes
+from polysim.evaluation.planes import match_planes
+from polysim.stages.planes import PlaneConfig, Planes, extract_planes, fit_plane
 from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 NOISE, OUTLIERS = 0.003, 0.01

@@ -62,9 +62,9 @@ def test_child_and_in_process_renders_agree(tmp_path):
         assert how in ("mujoco-child", "matplotlib")
         return
     assert how == "mujoco" and image.shape == (240, 360, 3) and image.dtype == np.uint8
-    from polysim.evaluation.preview import _render_child
+    from polysim.evaluation.preview import render_in_child
 
-    child = _render_child(points, meshes, 120, ((45.0, -30.0), (135.0, -20.0), (-70.0, -60.0)))
+    child = render_in_child(points, meshes, 120, ((45.0, -30.0), (135.0, -20.0), (-70.0, -60.0)))
     assert child is not None and child.shape == image.shape
     assert np.mean(np.abs(child.astype(int) - image.astype(int)) > 8) < 0.01
     # the parts are drawn in colour over a white background
@@ -78,7 +78,7 @@ def test_matplotlib_fallback_draws_the_same_layout(monkeypatch):
     import polysim.evaluation.preview as preview
 
     monkeypatch.setattr(preview, "mujoco_backend", lambda: "none")
-    monkeypatch.setattr(preview, "_render_child", lambda *a: None)
+    monkeypatch.setattr(preview, "render_in_child", lambda *a: None)
     image, how = render_image(*_scene(), size=120)
     assert how == "matplotlib" and image.ndim == 3 and image.shape[1] > image.shape[0]
     assert np.mean(np.ptp(image.astype(int), axis=2) > 60) > 0.01  # coloured parts

@@ -10,6 +10,8 @@ The table of outcomes is in the README ("What polysim does with hostile input").
 
 from __future__ import annotations
 
+import dataclasses
+
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -83,14 +85,14 @@ def test_flipped_and_unoriented_normals_in_a_file(bracket_scan, tmp_path, case):
 
 
 def test_flipped_normals_in_memory_through_prepare_cloud(bracket_scan):
-    fixed = prepare_cloud(bracket_scan.with_normals(-bracket_scan.normals))
+    fixed = prepare_cloud(dataclasses.replace(bracket_scan, normals=-bracket_scan.normals, meta=dict(bracket_scan.meta)))
     assert fixed.meta["normals"] == "file-reoriented"
     assert np.mean(np.einsum("ij,ij->i", fixed.normals, bracket_scan.normals) > 0) > 0.99
     correct(polysim.reconstruct(fixed), BRACKET)
 
 
 def test_flipped_normals_in_memory_directly(bracket_scan):
-    correct(polysim.reconstruct(bracket_scan.with_normals(-bracket_scan.normals)), BRACKET)
+    correct(polysim.reconstruct(dataclasses.replace(bracket_scan, normals=-bracket_scan.normals, meta=dict(bracket_scan.meta))), BRACKET)
 
 
 def test_two_parallel_planes_two_thousandths_of_the_diagonal_apart():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from structured_fixtures import structured as solid
+from polysim.evaluation.structured import structured as solid
 
 from polysim.geometry.frames import plane_basis
 from polysim.stages.clustering.visibility import (alpha_triangles, approximate_surface, pair_visibility, past_creases,

@@ -145,7 +145,7 @@ def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views) -
     return img
 
 
-def _render_child(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray | None:
+def render_in_child(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray | None:
     """:func:`_render_mujoco` in a child process with ``MUJOCO_GL=egl``; None when it fails."""
     with tempfile.TemporaryDirectory(prefix="polysim-preview-") as tmp:
         src, out = Path(tmp) / "scene.npz", Path(tmp) / "image.npy"
@@ -175,7 +175,7 @@ def render_image(points: np.ndarray, meshes: Sequence, size: int = 360, views=VI
             return _render_mujoco(pts, meshes, size, views), "mujoco"
         except Exception:  # no EGL device or driver: never try a second context in this process
             _IN_PROCESS_FAILED.append(True)
-    image = _render_child(pts, meshes, size, views)
+    image = render_in_child(pts, meshes, size, views)
     if image is not None:
         return image, "mujoco-child"
     return _render_matplotlib(pts, meshes, size, views), "matplotlib"

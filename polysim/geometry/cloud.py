@@ -57,9 +57,6 @@ class PointCloud:
         """Length of the axis-aligned bounding-box diagonal: the scale every threshold is relative to."""
         return float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0)))
 
-    def with_normals(self, normals: np.ndarray) -> "PointCloud":
-        return PointCloud(self.points, normals, self.plane_labels, self.plane_equations, self.name, dict(self.meta))
-
     def subset(self, index: np.ndarray) -> "PointCloud":
         """The cloud restricted to ``index`` (a boolean mask or integer indices)."""
         return PointCloud(

@@ -72,7 +72,7 @@ class EvolveConfig:
         max_points: cluster points sampled (with the rng) for F_g; more adds time, not accuracy.
         accept_score: accept the all-planes polytope of the cluster without search when both its
             F_p and its F_g reach this value (authors: F_p == 1); also the F_p up to which a new
-            random polytope is closed with seed-side planes (``_Operators._close``).
+            random polytope is closed with seed-side planes (``Operators._close``).
         min_voxels: a polytope with fewer voxel nodes than this is empty and never created.
     """
 
@@ -248,7 +248,7 @@ class ClusterFitness:
 
 
 # ---------------------------------------------------------------------- variation
-class _Operators:
+class Operators:
     """Random polytopes, crossover and mutation, all drawing from one Generator."""
 
     def __init__(self, fit: ClusterFitness, config: EvolveConfig, rng: np.random.Generator):
@@ -411,7 +411,7 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
     """
     rng = np.random.default_rng(0) if rng is None else rng
     fit = ClusterFitness(problem, config, rng)
-    ops = _Operators(fit, config, rng)
+    ops = Operators(fit, config, rng)
     label = f"cluster {problem.index}" if problem.index >= 0 else "object"
     full = fit.all_planes_key()
     if fit.valid(full):

@@ -84,12 +84,9 @@ class SurfaceApproximation:
         """Points in the scene's float32 frame."""
         return ((x - self.origin) * self.scale).astype(np.float32)
 
-    def occluded(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        """(n,) bool: does the segment starts[i]→ends[i] cross a surface triangle?"""
-        return self.occluded_local(self.local(starts), self.local(ends))
-
     def occluded_local(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        """``occluded`` for float32 points already in the scene frame (the hot path)."""
+        """(n,) bool: does the segment starts[i]→ends[i] (float32 points already in the scene frame,
+        see :meth:`local`) cross a surface triangle?"""
         d = ends - starts
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         hit = np.zeros(len(starts), dtype=bool)

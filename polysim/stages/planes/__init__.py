@@ -1,7 +1,12 @@
-"""Stage 1, plane extraction: ``extract_planes(cloud, PlaneConfig())`` -> ``Planes``."""
+"""Stage 1, plane extraction (paper §3.1): ``extract_planes(cloud, PlaneConfig())`` -> ``Planes``.
 
-from polysim.stages.planes.extract import (PlaneConfig, Planes, extract_planes, fit_plane, local_pca, match_planes,
-                                           occupied_cells, residuals, robust_sigma)
+``extract`` runs it: ``segments`` grows and merges plane segments, ``assignment`` gives every point
+its plane, ``fitting`` fits planes with the measured noise; ``config`` holds what goes in and out.
+"""
 
-__all__ = ["PlaneConfig", "Planes", "extract_planes", "fit_plane", "local_pca", "match_planes", "occupied_cells",
-           "residuals", "robust_sigma"]
+from polysim.stages.planes.config import PlaneConfig, Planes
+from polysim.stages.planes.extract import extract_planes
+from polysim.stages.planes.fitting import fit_plane, local_pca, occupied_cells, residuals, robust_sigma
+
+__all__ = ["PlaneConfig", "Planes", "extract_planes", "fit_plane", "local_pca", "occupied_cells", "residuals",
+           "robust_sigma"]

@@ -1,4 +1,5 @@
-"""Ground-truth StructuredClouds of the test solids, for clustering tests.
+"""Ground-truth inputs of the later stages for the test solids, for tests and benchmarks: structured
+clouds (clustering) and whole-object solver problems (``true_problem``).
 
 Built without the planes/structure stages, from the solid's exact union mesh: an occupancy grid
 of cell centres on every surface plane (cell = √2·ε), crease points every 2ε along the edges where
@@ -10,9 +11,12 @@ answer whatever the state of the earlier stages.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from polysim.evaluation.shapes import TestSolid, get_solid, sample_surface, sample_triangles
 from polysim.geometry.frames import plane_basis
-from polysim.evaluation.shapes import TestSolid, get_solid
+from polysim.solvers.problem import ClusterProblem
+from polysim.stages.volume import TargetVolume, grid_for, grid_nodes
 from polysim.stages.structure import CORNER, CREASE, PLANAR, StructuredCloud
 
 
@@ -120,3 +124,35 @@ def structured(name: str, spacing_fraction: float = 0.02, transform: np.ndarray 
     if transform is not None:
         solid = solid.transformed(transform)
     return (*solid_structured(solid, spacing_fraction), solid.part_count)
+
+
+def exact_target_volume(solid: TestSolid, cells_per_diagonal: int = 40, margin: float = 0.1) -> TargetVolume:
+    """Signed distance to the solid's true union on a grid, negative inside: the sign from the
+    parts themselves (exact), the magnitude from a k-d tree of dense samples of the union's
+    boundary (error below a quarter of the grid step)."""
+    mesh = solid.union_mesh()
+    lo, hi = solid.bounds
+    diag = solid.diagonal
+    step = diag / cells_per_diagonal
+    origin, shape = grid_for(lo - margin * diag, hi + margin * diag, step)
+    nodes = grid_nodes(origin, step, shape)
+    count = int(mesh.area / (step / 3.0) ** 2 * 2.0)
+    samples, _ = sample_triangles(mesh.vertices, mesh.faces, count, np.random.default_rng(0))
+    dist, _ = cKDTree(np.vstack([samples, mesh.vertices])).query(nodes)
+    inside = np.zeros(len(nodes), dtype=bool)
+    for part in solid.parts:  # few parts, each test vectorised over the nodes
+        inside |= part.contains(nodes)
+    return TargetVolume(origin=origin, spacing=float(step), values=np.where(inside, -dist, dist).reshape(shape))
+
+
+def true_problem(solid: TestSolid, n_points: int = 6000, volume: TargetVolume | None = None) -> ClusterProblem:
+    """A whole-object problem with the solid's true planes, exact volume and surface samples."""
+    cloud = sample_surface(solid, n_points, random_state=0)
+    planes = solid.surface_planes
+    lo, hi = solid.bounds
+    diag = solid.diagonal
+    return ClusterProblem(
+        index=-1, points=cloud.points, normals=cloud.normals, plane_ids=np.arange(len(planes)),
+        planes=planes, adjacency=np.ones((len(planes), len(planes)), dtype=bool),
+        volume=exact_target_volume(solid) if volume is None else volume,
+        epsilon=0.005 * diag, bounds=np.stack([lo - 0.05 * diag, hi + 0.05 * diag]))
