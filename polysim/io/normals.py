@@ -122,8 +122,7 @@ def _spread_signs(points: np.ndarray, normals: np.ndarray, sample: np.ndarray, s
     on its own sheet has ~0 offset).
 
     8 neighbours, then 32 for the points whose best offset is over 4x the median (no sample of their
-    own sheet among the 8): on a 1M-point table with 200k samples, 8 / 32 for all left 1831 / 547
-    wrong signs (the samples alone: 113 of 200k, the rate of 32); 32 for all cost 3x the time.
+    own sheet among the 8): nearly the accuracy of 32 for all at a third of its time.
     """
     at, oriented = points[sample], normals[sample] * sample_signs[:, None]
     tree = cKDTree(at)
@@ -194,9 +193,8 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, k: int = 16, config:
 
 
 #: Clouds above this many points are oriented on an evenly strided subsample of this size and each
-#: other point takes the sign of a sample on its own sheet (``_spread_signs``). 1M points took 24 s
-#: (k-NN 9 s, patches 8 s, plate votes 5 s), now 7-8 s, with 99.95% / 99.90% / 99.91% outward on the
-#: table / chair / L-bracket against 99.88 / 99.83 / 99.91% solving all points.
+#: other point takes the sign of a sample on its own sheet (``_spread_signs``): a third of the time of
+#: solving all points, as many normals outward (CHANGELOG.md).
 MAX_ORIENT_POINTS = 200_000
 
 

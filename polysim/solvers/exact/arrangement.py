@@ -1,4 +1,4 @@
-"""Adaptive plane arrangement (issue 9, step 1): a BSP of the problem box by the fitted planes.
+"""Adaptive plane arrangement (step 1 of the exact solver): a BSP of the problem box by the fitted planes.
 
 Only cells the target surface crosses ("mixed": surface points deep inside the cell, or target
 samples clearly inside and clearly outside) are split, so the space outside the solid stays a few

@@ -1,4 +1,4 @@
-"""Candidates (issue 9, step 3): maximal convex unions of inside cells, each an intersection of planes.
+"""Candidates (step 3 of the exact solver): maximal convex unions of inside cells, each an intersection of planes.
 
 For a set S of cells, its *plane hull* PH(S) is the intersection of the half-spaces of every plane
 that all cells of S lie on the same side of (the box bounds it). It is the smallest polytope bounded

@@ -1,4 +1,4 @@
-"""Labelling (issue 9, step 2): each arrangement cell inside or outside the target, with a confidence.
+"""Labelling (step 2 of the exact solver): each arrangement cell inside or outside the target, with a confidence.
 
 The inside fraction of a cell is a quadrature of the target's inside indicator (signed distance
 < 0) over the cell: a fixed Halton rule on each tetrahedron of a fan over its facets, weighted by

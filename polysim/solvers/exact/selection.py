@@ -1,4 +1,4 @@
-"""Selection (issue 9, step 4): a minimum-cardinality, then minimum-overlap cover of the inside cells.
+"""Selection (step 4 of the exact solver): a minimum-cardinality, then minimum-overlap cover of the inside cells.
 
 Integer program (HiGHS through ``scipy.optimize.milp``) over binary x_j (candidate j is a part),
 binary u_i (required cell i stays uncovered) and y_k in [0, 1] (inside cell k is covered)::

@@ -1,4 +1,4 @@
-"""Exact polytope solver (issue 9): plane arrangement + minimum set cover, no randomness.
+"""Exact polytope solver: plane arrangement + minimum set cover, no randomness.
 
 The evolutionary search (``polysim.solvers.ea``) is stochastic and can miss the smallest decomposition.
 This solver is deterministic: (1) an adaptive BSP of the problem box by the fitted planes, split only

@@ -39,9 +39,8 @@ class ClusterConfig:
 
     Shared (both methods):
         method: "parts" (the default: the surface points of each part of the exact solver's
-            decomposition, ``clustering/parts.py``; the only method that gets the true part count
-            with ARI >= 0.9 on all 12 test solids in benchmarks/bench_clustering.py, against 10 for
-            WCSEG and 9 for LoS), "wcseg" (van Kaick et al. 2014) or "los" (line-of-sight spectral
+            decomposition, ``clustering/parts.py``; the only one that finds the true parts of every
+            test solid in ``benchmarks/bench_clustering.py``), "wcseg" (van Kaick et al. 2014) or "los" (line-of-sight spectral
             clustering); the last two are the paper's. "parts" uses none of the settings below.
         n_samples: number of resampled points the visibility graph is built on (paper: 3000).
         shape_radius: alpha-shape circumradius limit of the surface approximation, in units of

@@ -4,13 +4,10 @@ Why a third method: LoS and WCSEG see only visibility, and visibility cannot spl
 that several overlapping parts share. The house's front wall is one plane from the floor to the
 gable, every pair of its points sees every other, so whether the band under the eaves belongs to
 the walls or to the roof is invisible to both; the same holds for the stairs' side faces and the
-ramp's. Measured in ``benchmarks/bench_clustering.py`` they get the true part count with ARI >= 0.9
-on 10 (WCSEG) and 9 (LoS) of the 12 test solids: never the stairs or the house, the ramp only
-from the pipeline's structuring.
+ramp's (``benchmarks/bench_clustering.py`` measures it; numbers in CHANGELOG.md).
 
 The exact solver (``polysim.solvers.exact``: plane arrangement, inside cells, minimum cover) decides the
-parts from the planes and the target volume instead, deterministically and in well under a second
-for a test solid; every structured point then joins the part whose boundary it lies on. Each cluster
+parts from the planes and the target volume instead, deterministically; every structured point then joins the part whose boundary it lies on. Each cluster
 is therefore the boundary of one convex polytope: convex, the strongest form of weakly convex.
 Objects with more planes than ``Config.max_object_planes`` are first split by WCSEG and solved
 per cluster, as the pipeline's ``scope="auto"`` does.
