@@ -68,9 +68,33 @@ def compare(before: Path, after: Path) -> int:
             continue
         same = json.dumps(ja["polytopes"]) == json.dumps(jb["polytopes"])
         keys = {k for k in set(ja) | set(jb) if ja.get(k) != jb.get(k)}
-        print(f"{name}: polytopes {'identical' if same else 'DIFFERENT'}; differing keys {sorted(keys)}")
+        only_a, only_b, changed = _config_changes(ja.get("config", {}), jb.get("config", {}))
+        print(f"{name}: polytopes {'identical' if same else 'DIFFERENT'}; differing keys {sorted(keys)}"
+              + (f"; config only before {only_a}, only after {only_b}, changed {changed}" if "config" in keys else ""))
         bad += not same
     return bad
+
+
+def _flat(doc: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in doc.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _config_changes(a: dict, b: dict) -> tuple[list[str], list[str], list[str]]:
+    """Dotted config keys only in ``a``, only in ``b`` (a section the other lacks as ``name.*``),
+    and those whose value changed."""
+    fa, fb = _flat(a), _flat(b)
+
+    def short(keys: list[str], other: dict) -> list[str]:
+        return sorted({k.split(".")[0] + ".*" if "." in k and k.split(".")[0] not in other else k for k in keys})
+
+    return (short([k for k in fa if k not in fb], b), short([k for k in fb if k not in fa], a),
+            sorted(k for k in fa if k in fb and fa[k] != fb[k]))
 
 
 def main(argv: list[str] | None = None) -> int:

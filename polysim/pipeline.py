@@ -108,8 +108,6 @@ class Reconstruction:
         return polytopes_json.write(path, self.to_json(timings))
 
 
-
-
 # ---------------------------------------------------------------------- stages
 def load_input(cloud_or_path: PointCloud | str | os.PathLike, normals: NormalConfig = NormalConfig()) -> PointCloud:
     """A PointCloud with outward normals from a cloud, or from any file polysim reads.

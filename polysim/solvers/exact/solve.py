@@ -7,7 +7,7 @@ a quadrature of the target volume (``labelling``); (3) maximal convex unions of 
 an intersection of signed planes (``candidates``); (4) a minimum-cardinality then minimum-overlap
 cover of the inside cells by them, an integer program solved by HiGHS (``selection``).
 
-Same signature and outputs as ``evolve.evolve_cluster``; ``rng`` is accepted for compatibility and
+:func:`solve` is the solver seam's signature (``polysim.solvers``); ``rng`` is accepted for it and
 not used, so the result is the same for any seed.
 """
 
