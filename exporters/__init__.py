@@ -27,7 +27,7 @@ from polysim.errors import PolysimError
 
 from .common import ASSETS, Prepared, prepare, write_part_files
 from .files import atomic_write, check_writable, safe_name
-from .inertia import MassProperties, union_mass_properties, union_mesh
+from polysim.geometry.mass import MassProperties, hull_union_mesh as union_mesh, union_mass_properties
 from .options import ExportOptions
 from .package import manifest_to_write, package_xml
 from .parts import read_parts

@@ -20,7 +20,7 @@ import trimesh
 from polysim.errors import PolysimError
 
 from .files import safe_name
-from .inertia import union_mesh
+from polysim.geometry.mass import hull_union_mesh
 
 GREY = (0.7, 0.7, 0.72, 1.0)
 
@@ -44,7 +44,7 @@ class VisualPiece:
 
 def union_visual(parts: Sequence[trimesh.Trimesh]) -> tuple[VisualPiece, ...]:
     """The union of the parts as one grey mesh."""
-    union = union_mesh(parts)
+    union = hull_union_mesh(parts)
     return (VisualPiece("union", np.asarray(union.vertices, float), np.asarray(union.faces, np.int64)),)
 
 

@@ -2,7 +2,7 @@
 sanitised file names, nothing is written outside the output folder, and existing outputs are
 replaced only with ``--overwrite`` (``polysim export`` and ``polysim reconstruct``).
 
-The assets are judged by their consumers: MuJoCo compiles ``scene.xml``, lxml and yourdfpy load
+The assets are judged by their consumers: MuJoCo compiles ``<name>.scene.xml``, lxml and yourdfpy load
 the URDF with its collision meshes, the Khronos glTF validator reads the ``.glb`` (skipped with a
 reason when node or the validator is not installed) and trimesh reloads it.
 """
