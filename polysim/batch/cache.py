@@ -1,13 +1,14 @@
 """The content-addressed cache of a batch: ``OUT/.cache/<key>/`` holds one item's outputs.
 
 The key is the sha256 of the input's bytes, the effective configuration (every stage setting after
-the config file and the item's options), what is written (formats, preview, check) and polysim's
+the config file and the item's options), the asset options, what is written (formats, preview, check) and polysim's
 version (and the item's name, which the output files carry), so a rerun finds finished items and a changed option misses only the items it touches.
 A cache entry appears whole (its folder is renamed into place) and is never rewritten.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -33,6 +34,7 @@ def cache_key(path: Path, name: str, options) -> str:
         "input": digest.hexdigest(), "config": build_config(options).to_dict(), "seed": options.seed,
         "formats": list(options.formats), "preview": options.preview, "check": options.check,
         "timings": options.timings, "version": __version__, "name": name,
+        "assets": dataclasses.asdict(options.assets),
     }
     return hashlib.sha256(json.dumps(effective, sort_keys=True, default=str).encode()).hexdigest()[:32]
 
