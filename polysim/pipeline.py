@@ -25,7 +25,7 @@ from .evolve import EvolveConfig, checked_polytope, evolve_cluster
 from .filter import FilterConfig, filter_candidates
 from .polytope import Polytope
 from .progress import Progress
-from .volume import VolumeConfig, build_target_volume
+from .volume import TargetVolume, VolumeConfig, build_target_volume
 
 SCHEMA = 1
 SOLVERS = ("ea", "exact")
@@ -211,6 +211,8 @@ class Reconstruction:
         name: the input's name (file stem), used for output files.
         units: the input's units ("input" when unknown).
         diagonal: the input's bounding-box diagonal (the scale of every relative threshold).
+        volume: the whole object's target volume (the one the solver fits with the default
+            ``volume.source``; built from the same samples otherwise), which fidelity judges against.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
             (``polysim.downsample.downsample``'s info: ``downsampled``, ``input_points``,
             ``output_points``, ``cell``...).
@@ -227,6 +229,7 @@ class Reconstruction:
     units: str = "input"
     diagonal: float = 0.0
     info: dict = field(default_factory=dict, compare=False)
+    volume: TargetVolume | None = field(default=None, compare=False, repr=False)
 
     def meshes(self) -> list:
         """One outward-wound convex ``trimesh.Trimesh`` per part."""
@@ -306,6 +309,15 @@ def projected_inliers(cloud: PointCloud, planes) -> tuple[np.ndarray, np.ndarray
     return pts - (np.einsum("ij,ij->i", pts, eqs[:, :3]) - eqs[:, 3])[:, None] * eqs[:, :3], eqs[:, :3]
 
 
+def object_target(structured, extra: tuple[np.ndarray, np.ndarray] | None, config: VolumeConfig,
+                  diagonal: float) -> TargetVolume:
+    """The whole object's target volume: from the structured cloud and ``extra`` oriented samples
+    (``projected_inliers``)."""
+    pts, nrm = structured.points, structured.normals
+    more = (pts, nrm) if extra is None else (np.vstack([pts, extra[0]]), np.vstack([nrm, extra[1]]))
+    return build_target_volume(*more, config, scale=diagonal)
+
+
 def cluster_problems(structured, planes: np.ndarray, clusters, config: Config, diagonal: float,
                      extra: tuple[np.ndarray, np.ndarray] | None = None) -> list[ClusterProblem]:
     """One solver input per cluster; the target volume is shared or per cluster (``config.volume``).
@@ -316,8 +328,7 @@ def cluster_problems(structured, planes: np.ndarray, clusters, config: Config, d
     bounds = np.stack([lo - margin, hi + margin])
     shared = None
     if config.volume.source == "object":
-        more = (pts, nrm) if extra is None else (np.vstack([pts, extra[0]]), np.vstack([nrm, extra[1]]))
-        shared = build_target_volume(*more, config.volume, scale=diagonal)
+        shared = object_target(structured, extra, config.volume, diagonal)
     problems = []
     for c in range(clusters.count):
         mask = clusters.labels == c
@@ -458,8 +469,10 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         clusters = clustering.Clusters(np.zeros(len(structured), dtype=np.int64),
                                        (np.arange(len(planes), dtype=np.int64),), "object")
     with progress.stage("volume"):
-        problems = cluster_problems(structured, planes.equations, clusters, config, diagonal,
-                                    projected_inliers(cloud, planes))
+        extra = projected_inliers(cloud, planes)
+        problems = cluster_problems(structured, planes.equations, clusters, config, diagonal, extra)
+        target = (problems[0].volume if problems and config.volume.source == "object"
+                  else object_target(structured, extra, config.volume, diagonal))
     with progress.stage("polytopes"):
         deadline = Deadline(config.time_limit)
         candidates = [c for p in problems for c in solve(p, config, rng, progress, deadline)]
@@ -483,5 +496,5 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         polytopes=parts, planes=planes, clusters=clusters, structured=structured,
         timings=dict(progress.timings), config=config, cloud=cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal),
-        info={"time_limit_reached": deadline.hit, "downsample": sampled},
+        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target,
     )

@@ -1,0 +1,1 @@
+"""Checks of polysim's outputs: ``fidelity`` (the parts against their input)."""

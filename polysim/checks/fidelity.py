@@ -1,0 +1,245 @@
+"""Fidelity: how well a set of convex parts reproduces the input it was made from.
+
+Physics checks say whether an asset simulates; these say whether it is the object. Every length is
+a fraction of the input's bounding-box diagonal:
+
+* input → parts: distance of every input point to the surface of the parts' union (mean, p95,
+  max). Outliers make the max large, so it is reported, not judged.
+* parts → input: distance of evenly spread samples of the union's surface to the nearest input
+  point (mean, p95, max); a part in empty space, or a face where the input has none, shows here.
+* coverage: the share of input points within ``fit_tolerance`` of the union's surface.
+* volume IoU: the union against the input's own target volume (signed distances from its oriented
+  points, ``polysim.volume``), counted on that volume's grid nodes. A hollow shell of plates lies
+  on the surface yet encloses almost none of the volume.
+* mesh IoU: for a mesh input that bounds a solid, the union against the mesh's solid on the same
+  grid, inside/outside by generalised winding numbers (``igl``), so open visual meshes work too.
+
+Everything is seeded and vectorised (``igl`` AABB trees, k-d trees), so the same parts and input
+give the same numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Sequence
+
+import igl
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from ..cloud import PointCloud
+from ..errors import PolysimError
+from ..polytope import Polytope, union_mesh
+from ..shapes import sample_triangles
+from ..volume import TargetVolume
+
+#: Inside a closed surface its generalised winding number is 1, outside 0.
+WINDING_INSIDE = 0.5
+
+
+@dataclass(frozen=True)
+class FidelityThresholds:
+    """What ``polysim check --against`` demands. Lengths are fractions of the input's diagonal.
+
+    fit_tolerance: an input point within this distance of the union's surface is covered.
+    max_mean_distance, max_p95_distance: input → parts, mean and 95th percentile.
+    max_empty_p95: parts → input, 95th percentile (parts or faces where the input has nothing).
+    min_coverage: share of input points that must be covered (outliers are the rest).
+    min_volume_iou: IoU of the union with the input's target volume.
+    min_mesh_iou: IoU of the union with a mesh input's solid.
+    surface_samples: samples on the union's surface for parts → input (count; seeded).
+    min_solid_fraction: a mesh whose winding-number solid fills less than this share of its
+        bounding box bounds no solid (an open sheet); it then gets no mesh IoU.
+    """
+
+    fit_tolerance: float = 0.01
+    max_mean_distance: float = 0.01
+    max_p95_distance: float = 0.02
+    max_empty_p95: float = 0.03
+    min_coverage: float = 0.9
+    min_volume_iou: float = 0.8
+    min_mesh_iou: float = 0.8
+    surface_samples: int = 20_000
+    min_solid_fraction: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise PolysimError(f"fidelity threshold {f.name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Distances:
+    """Summary of a set of distances (fractions of the diagonal)."""
+
+    mean: float
+    p95: float
+    max: float
+
+    @classmethod
+    def of(cls, values: np.ndarray) -> "Distances":
+        return cls(float(values.mean()), float(np.percentile(values, 95)), float(values.max()))
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """The measures of :func:`measure` and the thresholds they missed (``failures``)."""
+
+    points: int
+    diagonal: float
+    input_to_parts: Distances
+    parts_to_input: Distances
+    coverage: float
+    volume_iou: float
+    mesh_iou: float | None  # None: the input is not a mesh, or bounds no solid
+    failures: tuple[str, ...]
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+    def to_dict(self, digits: int = 6) -> dict:
+        """Plain JSON values rounded to ``digits`` significant digits (stable across reruns)."""
+        def r(v):
+            return None if v is None else float(f"{v:.{digits}g}")
+
+        out = asdict(self)
+        for key in ("input_to_parts", "parts_to_input"):
+            out[key] = {k: r(v) for k, v in out[key].items()}
+        for key in ("diagonal", "coverage", "volume_iou", "mesh_iou"):
+            out[key] = r(out[key])
+        out["failures"] = list(self.failures)
+        out["passed"] = self.passed
+        return out
+
+    def line(self) -> str:
+        """One line for a summary: the measures, then PASS or the first failure."""
+        mesh = "" if self.mesh_iou is None else f", mesh IoU {self.mesh_iou:.3f}"
+        verdict = "PASS" if self.passed else f"FAIL ({'; '.join(self.failures)})"
+        return (f"input->parts mean {self.input_to_parts.mean:.2%} p95 {self.input_to_parts.p95:.2%} "
+                f"of diag, parts->input p95 {self.parts_to_input.p95:.2%}, coverage "
+                f"{self.coverage:.1%}, volume IoU {self.volume_iou:.3f}{mesh}: {verdict}")
+
+
+def _surface(parts: Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of the union's boundary; the parts' own surfaces when they are not closed
+    enough for a boolean union (faces inside other parts then count as surface)."""
+    try:
+        mesh = union_mesh(list(parts))
+        if len(mesh.faces):
+            return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+    except Exception:  # open or broken parts: no manifold union
+        pass
+    merged = trimesh.util.concatenate(list(parts))
+    return np.asarray(merged.vertices, np.float64), np.asarray(merged.faces, np.int64)
+
+
+def inside(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """(n,) bool: the generalised winding number of the mesh at each query exceeds one half (its
+    magnitude: a mesh wound inward still has an inside)."""
+    w = igl.fast_winding_number(np.ascontiguousarray(vertices, np.float64),
+                                np.ascontiguousarray(faces, np.int64), np.ascontiguousarray(queries, np.float64))
+    return np.abs(w) > WINDING_INSIDE
+
+
+def union_inside(parts: Sequence[trimesh.Trimesh], queries: np.ndarray) -> np.ndarray:
+    """(n,) bool: inside at least one part (winding numbers, so a part need not be convex)."""
+    hit = np.zeros(len(queries), dtype=bool)
+    for part in parts:  # a loop over the (few) parts; each test is vectorised over the queries
+        lo, hi = part.bounds
+        box = np.all((queries >= lo) & (queries <= hi), axis=1)
+        if box.any():
+            hit[box] |= inside(part.vertices, part.faces, queries[box])
+    return hit
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    either = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / either) if either else 0.0
+
+
+def target_volume(cloud: PointCloud, config=None) -> TargetVolume:
+    """The input's own solid as ``polysim reconstruct`` builds it (planes, structuring, the whole
+    object's signed-distance volume; ``config``: a ``polysim.pipeline.Config``, default settings
+    when None), seeded with 0. Raw noisy points with outliers make a poor volume: thin plates fall
+    between grid nodes and stray normals flip nodes, so the structured samples are used."""
+    from importlib import import_module
+
+    from ..pipeline import Config, object_target, projected_inliers
+
+    config = Config() if config is None else config
+    rng = np.random.default_rng(0)
+    planes = import_module("polysim.planes").extract_planes(cloud, config.stage("planes"), random_state=rng)
+    if len(planes) == 0:
+        raise PolysimError(f"{cloud.name}: no planes found, no target volume to compare with")
+    structured = import_module("polysim.structure").structure(cloud, planes, config.stage("structure"))
+    return object_target(structured, projected_inliers(cloud, planes), config.volume, cloud.diagonal)
+
+
+def mesh_solid(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray] | None:
+    """The (vertices, faces) of a mesh input (``polysim.io.load`` keeps them in ``meta``), else None."""
+    if cloud.meta.get("source") != "mesh" or "mesh_vertices" not in cloud.meta:
+        return None
+    return np.asarray(cloud.meta["mesh_vertices"], np.float64), np.asarray(cloud.meta["mesh_faces"], np.int64)
+
+
+def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
+            thresholds: FidelityThresholds = FidelityThresholds(),
+            volume: TargetVolume | None = None) -> Fidelity:
+    """Every fidelity measure of ``parts`` against ``cloud`` (its points, oriented normals and, for a
+    mesh input, its mesh) and the thresholds they miss. ``volume``: the input's target volume when
+    already built (else built here by :func:`target_volume`)."""
+    meshes = [p.mesh() if isinstance(p, Polytope) else p for p in parts]
+    if not meshes:
+        raise PolysimError(f"{cloud.name}: no parts to measure")
+    points = np.asarray(cloud.points, np.float64)
+    diag = float(cloud.diagonal)
+    if not diag > 0:
+        raise PolysimError(f"{cloud.name}: the input has no extent")
+    verts, faces = _surface(meshes)
+    sq, _, _ = igl.point_mesh_squared_distance(points, verts, faces)
+    to_parts = np.sqrt(np.maximum(sq, 0.0)) / diag
+    samples, _ = sample_triangles(verts, faces, int(thresholds.surface_samples), np.random.default_rng(0))
+    to_input = cKDTree(points).query(samples)[0] / diag
+    coverage = float(np.mean(to_parts <= thresholds.fit_tolerance))
+
+    volume = target_volume(cloud) if volume is None else volume
+    nodes = volume.nodes
+    in_union = union_inside(meshes, nodes)
+    volume_iou = _iou(in_union, volume.values.ravel() < 0)
+    mesh_iou = None
+    solid = mesh_solid(cloud)
+    if solid is not None:
+        in_mesh = inside(*solid, nodes)
+        box = np.prod(np.ptp(solid[0], axis=0).clip(1e-12 * diag))
+        if in_mesh.sum() * volume.spacing**3 >= thresholds.min_solid_fraction * box:
+            mesh_iou = _iou(in_union, in_mesh)
+
+    result = Fidelity(len(points), diag, Distances.of(to_parts), Distances.of(to_input), coverage,
+                      volume_iou, mesh_iou, ())
+    return Fidelity(**{**result.__dict__, "failures": judge(result, thresholds)})
+
+
+def judge(f: Fidelity, t: FidelityThresholds) -> tuple[str, ...]:
+    """The thresholds ``f`` misses, each as a sentence naming the reason."""
+    fail = []
+    if f.input_to_parts.mean > t.max_mean_distance:
+        fail.append(f"input points lie {f.input_to_parts.mean:.2%} of the diagonal from the parts on "
+                    f"average (> {t.max_mean_distance:.2%}): the parts are not where the input is")
+    if f.input_to_parts.p95 > t.max_p95_distance:
+        fail.append(f"5% of the input points lie over {f.input_to_parts.p95:.2%} of the diagonal from "
+                    f"the parts (> {t.max_p95_distance:.2%}): part of the object is missing or misplaced")
+    if f.parts_to_input.p95 > t.max_empty_p95:
+        fail.append(f"5% of the parts' surface lies over {f.parts_to_input.p95:.2%} of the diagonal from "
+                    f"any input point (> {t.max_empty_p95:.2%}): parts in empty space")
+    if f.coverage < t.min_coverage:
+        fail.append(f"coverage {f.coverage:.1%} < {t.min_coverage:.0%}: {1 - f.coverage:.1%} of the input "
+                    f"points are farther than {t.fit_tolerance:.2%} of the diagonal from the parts' surface")
+    if f.volume_iou < t.min_volume_iou:
+        fail.append(f"volume IoU {f.volume_iou:.3f} with the input's solid < {t.min_volume_iou:g}: "
+                    "the parts do not fill the object's volume")
+    if f.mesh_iou is not None and f.mesh_iou < t.min_mesh_iou:
+        fail.append(f"volume IoU {f.mesh_iou:.3f} with the input mesh's solid < {t.min_mesh_iou:g}")
+    return tuple(fail)
