@@ -2,10 +2,13 @@
 
 ``check_asset(path)`` reads an MJCF (.xml), URDF, glTF (.glb), ``.polytopes.json``, a mesh file or
 a folder of part meshes; ``check_parts(parts)`` takes ``trimesh`` parts; ``quick_check(parts)`` is
-the short version ``polysim reconstruct`` prints. Every threshold is a fraction of the object's
-bounding-box diagonal (or a time in seconds), so scaling or moving an asset does not change a verdict,
-except that MuJoCo's soft contacts penetrate by an absolute ~0.1 mm at rest (default ``solref``),
-which matters only for objects a few millimetres across.
+the short version ``polysim reconstruct`` prints. With ``against=`` (an input cloud or mesh) the
+report also holds the parts' fidelity to it (``polysim.checks.fidelity``). Every length threshold
+is a fraction of the object's bounding-box diagonal and every time a multiple of its time scale
+√(diagonal/g), so scaling or moving an asset does not change a verdict, except that MuJoCo's soft
+contacts penetrate by an absolute ~0.1 mm at rest (default ``solref``), which matters only for
+objects a few millimetres across. Convexity is judged at the precision the file stores its
+coordinates in (float32 for MuJoCo models, glTF, STL), so rounding alone never fails a part.
 """
 
 from __future__ import annotations
@@ -28,6 +31,11 @@ from .errors import PolysimError
 from .polytope import Polytope
 
 ORIENTATIONS = ("flat", "edge", "corner", "random")
+#: Unit roundoff of the coordinates a file stores: MuJoCo models, glTF, STL and 9-digit OBJ text
+#: keep float32; ``.polytopes.json`` and in-memory parts float64.
+FLOAT32 = 2.0**-24
+FLOAT64 = 2.0**-53
+GRAVITY = 9.81
 
 
 @dataclass(frozen=True)
@@ -35,12 +43,13 @@ class CheckConfig:
     """Thresholds of ``polysim check``. Lengths are fractions of the object's bbox diagonal.
 
     convex_tol: a vertex may lie outside a face plane of its part by this much (fraction of the
-        part's diagonal) and the part still counts as convex.
+        part's diagonal) and the part still counts as convex; the tolerance of a face grows to what
+        rounding its three vertices to the stored precision can tilt it by (``convexity_tolerance``).
     duplicate_tol: two vertices closer than this (fraction of the part's diagonal) are duplicates.
     min_face_area: smallest allowed triangle area as a fraction of diagonal²; the absolute floor is
         MuJoCo's ``mjMINVAL`` (1e-15), below which MuJoCo treats a face as degenerate.
-    max_vertices, max_faces: per-part budget (64: the PhysX GPU convex limit); faces are polygons
-        (coplanar triangles merged).
+    max_vertices, max_faces: per-part budget (None: none, the exporter's default; 64 is the PhysX
+        GPU convex limit); faces are polygons (coplanar triangles merged).
     warn_thinness: in-sphere radius / largest extent (diameter) below which a part is flagged
         thin (1/100, PhysX's thin-part warning); a warning, not a failure: hand-made assets such as
         a tray's walls sit just under it and simulate fine.
@@ -49,8 +58,16 @@ class CheckConfig:
     orientations: drop-test starts: "flat" (as authored), "edge" (45° about x), "corner" (a body
         diagonal pointing down), "random" (``n_random`` uniform rotations from ``random_state``).
     drop_height: gap between the lowest point and the floor at release.
-    duration: simulated seconds per drop; rest_window: the final seconds judged "at rest".
-    settle_speed: the object is settled once |v_com| + |ω|·diag/2 stays below this (diag per s).
+    Times are multiples of the object's time scale T = max(√(diag/g), min_time_scale): a body of
+    any size falls, tumbles and comes to rest in a fixed number of T.
+    max_scales: longest simulated time per drop (in T); a drop stops as soon as it has rested.
+    rest_scales: the window judged "at rest" (in T).
+    settle_motion: at rest, the frame origin and two points half a diagonal from it along the
+        body's axes each stay within this range over the window (fraction of the diagonal; MuJoCo's
+        soft contacts chatter at speeds a velocity test would call moving, without going anywhere).
+    settle_energy: at rest, kinetic + potential energy falls by less than this over the window
+        (fraction of m·g·diag): the energy has stopped decreasing.
+    min_time_scale: floor of T in seconds (MuJoCo's contacts have a 0.02 s time constant).
     max_rest_penetration, max_peak_penetration: floor penetration at rest / at any time.
     max_drift, max_jitter: frame travel and its standard deviation over the rest window.
     max_energy_gain: rise of kinetic + potential energy above its starting value, as a fraction of
@@ -63,18 +80,20 @@ class CheckConfig:
     convex_tol: float = 1e-6
     duplicate_tol: float = 1e-9
     min_face_area: float = 1e-12
-    max_vertices: int = 64
-    max_faces: int = 64
+    max_vertices: int | None = None
+    max_faces: int | None = None
     warn_thinness: float = 0.01
     min_thinness: float = 0.002
     orientations: tuple[str, ...] = ORIENTATIONS
     n_random: int = 1
     random_state: int = 0
     drop_height: float = 0.05
-    duration: float = 3.0
-    rest_window: float = 1.0
+    max_scales: float = 100.0
+    rest_scales: float = 3.0
     timestep: float = 0.002
-    settle_speed: float = 0.01
+    settle_motion: float = 2e-4
+    settle_energy: float = 1e-4
+    min_time_scale: float = 0.1
     max_rest_penetration: float = 0.01
     max_peak_penetration: float = 0.1
     max_drift: float = 1e-3
@@ -86,8 +105,7 @@ class CheckConfig:
     density: float = 1000.0
 
 
-# 4 s: a part released on a tilted face tumbles before it rests (the demo bracket needs ~2.5 s)
-QUICK = CheckConfig(orientations=("flat", "corner"), duration=4.0, rest_window=0.5)
+QUICK = CheckConfig(orientations=("flat", "corner"))
 
 
 # ---------------------------------------------------------------------------- the asset model
@@ -104,6 +122,7 @@ class Geom:
     faces: np.ndarray | None = None
     mesh_id: int = -1
     friction: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.005, 0.0001]))
+    precision: float = FLOAT64  # unit roundoff of the stored vertex coordinates
 
     def surface(self) -> trimesh.Trimesh:
         """A mesh of the geom's surface in the asset frame (primitives tessellated)."""
@@ -152,15 +171,17 @@ class Asset:
         return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
 
-def asset_from_parts(parts: Sequence[trimesh.Trimesh], name: str = "parts", density: float = 1000.0) -> Asset:
-    """Parts as mesh geoms with the union's mass properties (overlaps counted once)."""
+def asset_from_parts(parts: Sequence[trimesh.Trimesh], name: str = "parts", density: float = 1000.0,
+                     precision: float = FLOAT64) -> Asset:
+    """Parts as mesh geoms with the union's mass properties (overlaps counted once); ``precision``:
+    the unit roundoff their coordinates were stored with."""
     from exporters.inertia import union_mass_properties
 
     if len(parts) == 0:
         raise PolysimError(f"{name}: no parts to check")
     geoms = tuple(
         Geom(p.metadata.get("name", f"part{i:02d}"), "mesh", np.zeros(3), np.array([1.0, 0, 0, 0]),
-             np.zeros(3), np.asarray(p.vertices, float), np.asarray(p.faces, np.int64), i)
+             np.zeros(3), np.asarray(p.vertices, float), np.asarray(p.faces, np.int64), i, precision=precision)
         for i, p in enumerate(parts))
     try:
         props = union_mass_properties(parts, density=density)
@@ -215,7 +236,7 @@ def asset_from_mujoco(path: Path) -> Asset:
             verts = model.mesh_vert[v0:v0 + nv].astype(np.float64) @ rot.T + pos
             geoms.append(Geom(name, kind, pos, quat, model.geom_size[g].copy(),
                               verts, model.mesh_face[f0:f0 + nf].astype(np.int64), int(m),
-                              model.geom_friction[g].copy()))
+                              model.geom_friction[g].copy(), FLOAT32))  # MuJoCo stores float32
         else:
             geoms.append(Geom(name, kind, pos, quat, model.geom_size[g].copy(), friction=model.geom_friction[g].copy()))
     for m, names in users.items():
@@ -247,7 +268,9 @@ def load_asset(path, density: float = 1000.0) -> Asset:
         raise PolysimError(f"{path}: no such file or folder")
     if path.is_file() and path.suffix.lower() in (".xml", ".urdf", ".mjcf"):
         return asset_from_mujoco(path)
-    return asset_from_parts(read_parts(path), path.name.split(".")[0] or "parts", density)
+    exact = path.is_file() and path.name.lower().endswith(".json")
+    return asset_from_parts(read_parts(path), path.name.split(".")[0] or "parts", density,
+                            FLOAT64 if exact else FLOAT32)
 
 
 # ---------------------------------------------------------------------------- convexity report
@@ -263,6 +286,7 @@ class PartReport:
     outward: bool
     volume: float
     convexity_error: float  # largest distance of a vertex outside a face plane / part diagonal
+    convexity_tolerance: float  # the most the stored precision allows at that face / part diagonal
     duplicate_vertices: int
     non_extreme_vertices: int  # collinear, coplanar or interior: not vertices of the hull
     min_face_area: float  # smallest triangle area / part diagonal²
@@ -290,13 +314,28 @@ def _mujoco_hull_vertices(vertices: np.ndarray, faces: np.ndarray) -> tuple[int,
     return int(model.mesh_graph[model.mesh_graphadr[0]]), ""
 
 
-def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckConfig()) -> PartReport:
-    """Convexity, closure, winding, degeneracy, budget and thinness of one collision mesh."""
+def convexity_tolerance(tri: np.ndarray, precision: float, diag: float) -> np.ndarray:
+    """(F,) how far rounding every coordinate to unit roundoff ``precision`` can put a vertex of a
+    convex part outside the plane of each triangle ``tri`` (F, 3, 3): each vertex moves by up to
+    δ = √3·precision·M (M: the largest coordinate magnitude, at least the part's diagonal), and the
+    triangle's plane tilts by up to 2δ/h (h: its smallest altitude) over the part's extent."""
+    magnitude = max(float(np.abs(tri).max()), diag)
+    delta = np.sqrt(3.0) * precision * magnitude
+    edges = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    altitude = area2 / np.maximum(edges.max(axis=1), 1e-300)
+    return delta * (2.0 + 2.0 * diag / np.maximum(altitude, 1e-300))
+
+
+def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckConfig(),
+                precision: float = FLOAT64) -> PartReport:
+    """Convexity (at the stored ``precision``), closure, winding, degeneracy, budget and thinness
+    of one collision mesh."""
     verts = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
     diag = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0))) if len(verts) else 0.0
     if len(verts) < 4 or len(faces) < 4 or diag <= 0:
-        return PartReport(name, len(verts), len(faces), len(faces), False, False, 0.0, np.inf, 0,
+        return PartReport(name, len(verts), len(faces), len(faces), False, False, 0.0, np.inf, 0.0, 0,
                           0, 0.0, 0.0, -1, ("fewer than 4 vertices/faces: not a solid",))
     raw = trimesh.Trimesh(verts, faces, process=False)
     volume = float(raw.volume)
@@ -310,7 +349,11 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     normals = cross[good] / area2[good, None] * (1.0 if volume >= 0 else -1.0)
     offsets = np.einsum("ij,ij->i", normals, tri[good, 0])
     outside = verts @ normals.T - offsets[None, :]  # (V, F): > 0 means outside that face plane
+    allowed = np.maximum(convexity_tolerance(tri[good], precision, diag), config.convex_tol * diag)
+    worst = int(np.argmax((outside / allowed[None, :]).max(axis=0))) if len(allowed) else 0
     convexity_error = float(max(outside.max(), 0.0) / diag)
+    convex_tolerance = float(allowed[worst] / diag) if len(allowed) else 0.0
+    convex = bool(np.all(outside <= allowed[None, :]))
     pairs = cKDTree(verts).query_pairs(config.duplicate_tol * diag)
     duplicates = len({j for _, j in pairs})
     try:
@@ -320,7 +363,7 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     non_extreme = max(len(verts) - duplicates - len(extreme), 0)
     n_polygons = len(raw.facets) + len(faces) - sum(len(f) for f in raw.facets)
     diameter = float(pdist(extreme).max())  # the farthest pair is a pair of hull vertices
-    thinness = Polytope(np.c_[normals, offsets]).inradius / diameter if convexity_error <= config.convex_tol else 0.0
+    thinness = Polytope(np.c_[normals, offsets]).inradius / diameter if convex else 0.0
     mj_hull, mj_error = _mujoco_hull_vertices(verts, faces)
 
     fail = []
@@ -328,20 +371,21 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
         fail.append("not closed (open or inconsistently wound surface)")
     elif not outward:
         fail.append("faces wound inward (negative volume)")
-    if convexity_error > config.convex_tol:
-        fail.append(f"not convex: a vertex lies {convexity_error:.2g} x diagonal outside a face plane")
+    if not convex:
+        fail.append(f"not convex: a vertex lies {convexity_error:.2g} x diagonal outside a face plane "
+                    f"(its stored precision allows {convex_tolerance:.2g})")
     if duplicates:
         fail.append(f"{duplicates} duplicate vertices")
     if non_extreme:
         fail.append(f"{non_extreme} collinear/coplanar/interior vertices (not hull vertices)")
     if min_area <= max(mujoco.mjMINVAL, config.min_face_area * diag**2):
         fail.append(f"degenerate face: area {min_area:.2g} below MuJoCo's threshold")
-    if len(verts) > config.max_vertices:
+    if config.max_vertices is not None and len(verts) > config.max_vertices:
         fail.append(f"{len(verts)} vertices over the budget of {config.max_vertices}")
-    if n_polygons > config.max_faces:
+    if config.max_faces is not None and n_polygons > config.max_faces:
         fail.append(f"{n_polygons} faces over the budget of {config.max_faces}")
     warn = []
-    if convexity_error <= config.convex_tol:
+    if convex:
         if thinness < config.min_thinness:
             fail.append(f"sliver: in-sphere radius / extent = {thinness:.2g} < {config.min_thinness:g}")
         elif thinness < config.warn_thinness:
@@ -352,7 +396,7 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     elif mj_hull != len(verts) - duplicates:
         fail.append(f"MuJoCo re-hulls it: its hull has {mj_hull} vertices, the mesh {len(verts)}")
     return PartReport(name, len(verts), n_polygons, len(faces), closed, outward, volume,
-                      convexity_error, duplicates, non_extreme, min_area / diag**2, thinness,
+                      convexity_error, convex_tolerance, duplicates, non_extreme, min_area / diag**2, thinness,
                       mj_hull, tuple(fail), tuple(warn))
 
 
@@ -434,8 +478,15 @@ def drop_scene(asset: Asset, rot: np.ndarray, config: CheckConfig) -> mujoco.MjM
     return mujoco.MjModel.from_xml_string(xml)
 
 
+def time_scale(diagonal: float, config: CheckConfig) -> float:
+    """The object's time scale T = √(diagonal/g) in seconds, at least ``config.min_time_scale``."""
+    return max(float(np.sqrt(diagonal / GRAVITY)), config.min_time_scale)
+
+
 def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConfig = CheckConfig()) -> DropReport:
-    """Release the asset and judge the landing and the rest (see ``CheckConfig``)."""
+    """Release the asset and judge the landing and the rest (see ``CheckConfig``). The simulation
+    stops once the body has rested for a whole window: moving less than ``settle_motion`` and its
+    energy no longer falling; it fails when that has not happened within ``max_scales`` time scales."""
     diag = asset.diagonal
     try:
         model = drop_scene(asset, rot, config)
@@ -447,37 +498,48 @@ def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConf
     mujoco.mj_forward(model, data)
     body = model.body("object").id
     mass = float(model.body_mass[body])
-    steps = int(round(config.duration / model.opt.timestep))
+    dt = model.opt.timestep
+    scale = time_scale(diag, config)
+    steps = int(np.ceil(config.max_scales * scale / dt))
+    window = max(2, int(round(config.rest_scales * scale / dt)))
+    calm_motion = config.settle_motion * diag
+    calm_energy = config.settle_energy * mass * GRAVITY * diag
     frame = np.zeros((steps, 3))
-    speed = np.zeros(steps)
+    marks = np.zeros((steps, 9))  # the frame origin and two points on the body's axes
     penetration = np.zeros(steps)
     energy = np.zeros(steps)
     e0 = float(data.energy.sum())
     nonfinite = False
+    touched = -1  # first step with a contact
+    rested = -1  # last step of the first calm window
     for k in range(steps):  # a loop over time steps (the simulation itself), not over points
         mujoco.mj_step(model, data)
         if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
             nonfinite = True
-            frame, speed, penetration, energy = frame[:k], speed[:k], penetration[:k], energy[:k]
+            frame, marks, penetration, energy = frame[:k], marks[:k], penetration[:k], energy[:k]
             break
         frame[k] = data.xpos[body]
-        speed[k] = np.linalg.norm(data.qvel[:3]) + np.linalg.norm(data.qvel[3:6]) * diag / 2
+        axes = data.xmat[body].reshape(3, 3)[:, :2].T * (diag / 2)
+        marks[k] = np.r_[frame[k], frame[k] + axes[0], frame[k] + axes[1]]
         if data.ncon:
             penetration[k] = max(0.0, -float(data.contact.dist[:data.ncon].min()))
+            touched = k if touched < 0 else touched
         energy[k] = data.energy.sum()
+        if touched >= 0 and k - touched >= window and k % 16 == 0:
+            lo = k - window + 1
+            if np.ptp(marks[lo:k + 1], axis=0).max() < calm_motion and energy[lo] - energy[k] < calm_energy:
+                rested = k
+                break
+    last = rested if rested >= 0 else len(frame) - 1
+    frame, penetration, energy = (a[:last + 1] for a in (frame, penetration, energy))
     warnings = {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number}
-    dt = model.opt.timestep
-    window = max(1, int(round(config.rest_window / dt)))
-    moving = np.flatnonzero(speed >= config.settle_speed * diag)
-    settle = (moving[-1] + 1) * dt if len(moving) else 0.0
-    if nonfinite or (len(moving) and moving[-1] >= len(speed) - 1):
-        settle = np.inf
+    settle = (rested - window + 1) * dt if rested >= 0 and not nonfinite else np.inf
     rest = frame[-window:] if len(frame) else np.full((1, 3), np.nan)
     drift = float(np.linalg.norm(rest[-1] - rest[0]) / diag)
     jitter = float(rest.std(axis=0).max() / diag)
     peak = float(penetration.max() / diag) if len(penetration) else np.inf
     rest_pen = float(penetration[-window:].mean() / diag) if len(penetration) else np.inf
-    gain = float((energy.max() - e0) / (mass * 9.81 * diag)) if len(energy) else np.inf
+    gain = float((energy.max() - e0) / (mass * GRAVITY * diag)) if len(energy) else np.inf
     quat = tuple(float(v) for v in data.xquat[body])
 
     fail = []
@@ -485,21 +547,22 @@ def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConf
         fail.append("simulation blew up (NaN/inf state)")
     if warnings:
         fail.append("MuJoCo warnings: " + ", ".join(f"{k} x{v}" for k, v in warnings.items()))
-    if settle > config.duration - config.rest_window:
-        fail.append(f"does not settle within {config.duration - config.rest_window:g} s")
+    if rested < 0 and not nonfinite:
+        fail.append(f"does not come to rest within {config.max_scales:g} time scales "
+                    f"({config.max_scales * scale:.3g} s; T = sqrt(diagonal/g) = {scale:.3g} s)")
     if peak > config.max_peak_penetration:
         fail.append(f"peak penetration {peak:.2g} x diagonal > {config.max_peak_penetration:g}")
     if rest_pen > config.max_rest_penetration:
         fail.append(f"resting penetration {rest_pen:.2g} x diagonal > {config.max_rest_penetration:g}")
     if drift > config.max_drift:
-        fail.append(f"drifts {drift:.2g} x diagonal in the last {config.rest_window:g} s")
+        fail.append(f"drifts {drift:.2g} x diagonal while at rest")
     if jitter > config.max_jitter:
         fail.append(f"jitters {jitter:.2g} x diagonal at rest")
     if gain > config.max_energy_gain:
         fail.append(f"gains energy ({gain:.2g} x m·g·diagonal)")
     return DropReport(orientation, float(settle), peak, rest_pen, drift, jitter, gain, nonfinite,
-                      warnings, float(data.xpos[body][2] / diag), float(data.xipos[body][2]), tuple(float(v) for v in data.xpos[body]),
-                      quat, tuple(fail))
+                      warnings, float(data.xpos[body][2] / diag), float(data.xipos[body][2]),
+                      tuple(float(v) for v in data.xpos[body]), quat, tuple(fail))
 
 
 # ---------------------------------------------------------------------------- whole reports
@@ -601,7 +664,7 @@ def _compare(drops: Sequence[DropReport], ref: Sequence[DropReport], diag: float
 
 def check(asset: Asset, config: CheckConfig = CheckConfig(), reference: Asset | None = None) -> CheckReport:
     """Convexity report of every mesh geom, the drop tests, and optionally the comparison."""
-    parts = tuple(part_report(g.surface(), g.name, config) for g in asset.geoms if g.kind == "mesh")
+    parts = tuple(part_report(g.surface(), g.name, config, g.precision) for g in asset.geoms if g.kind == "mesh")
     turns = _orientations(config)
     drops = tuple(drop_test(asset, name, rot, config) for name, rot in turns)
     comparisons: tuple[Comparison, ...] = ()

@@ -15,7 +15,7 @@ from polysim.check import QUICK, CheckConfig, check_asset, check_parts, part_rep
 from polysim.cli import main
 from polysim.shapes import SOLIDS, get_solid
 
-FAST = CheckConfig(orientations=("flat",), duration=1.5, rest_window=0.5)
+FAST = CheckConfig(orientations=("flat",))
 
 
 def _parts(name: str) -> list[trimesh.Trimesh]:
@@ -76,8 +76,9 @@ def test_part_with_500_vertices_fails_the_budget():
     pts = np.c_[np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)] * 0.2
     ball = trimesh.convex.convex_hull(pts)
     assert len(ball.vertices) == 500
-    rep = part_report(ball, "ball")
+    rep = part_report(ball, "ball", replace(FAST, max_vertices=64, max_faces=64))  # PhysX GPU limits
     assert {"vertices over", "faces over"} <= _kinds(rep.failures)
+    assert part_report(ball, "ball").passed  # no budget by default, as the exporter has none
     assert rep.mujoco_hull_vertices == 500 and "not convex" not in _kinds(rep.failures)
     assert part_report(ball, "ball", replace(FAST, max_vertices=1000, max_faces=1000)).passed
 

@@ -45,6 +45,9 @@ class FidelityThresholds:
     fit_tolerance: an input point within this distance of the union's surface is covered.
     max_mean_distance, max_p95_distance: input → parts, mean and 95th percentile.
     max_empty_p95: parts → input, 95th percentile (parts or faces where the input has nothing).
+    The four lengths grow with the input's noise: each is at least ``noise_scale`` (below) times
+    the fit band ε the plane extraction measured (3σ of the points around their planes).
+    noise_scale: (fit, mean, p95, empty) multiples of ε.
     min_coverage: share of input points that must be covered (outliers are the rest).
     min_volume_iou: IoU of the union with the input's target volume.
     min_mesh_iou: IoU of the union with a mesh input's solid.
@@ -60,12 +63,17 @@ class FidelityThresholds:
     min_coverage: float = 0.9
     min_volume_iou: float = 0.8
     min_mesh_iou: float = 0.8
+    noise_scale: tuple[float, float, float, float] = (1.0, 0.5, 1.0, 1.5)
     surface_samples: int = 20_000
     min_solid_fraction: float = 1e-3
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "noise_scale":
+                if len(value) != 4 or not all(np.isfinite(v) and v >= 0 for v in value):
+                    raise PolysimError(f"fidelity noise_scale must be 4 numbers >= 0, got {value!r}")
+                continue
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise PolysimError(f"fidelity threshold {f.name} must be a finite number >= 0, got {value!r}")
 
@@ -89,6 +97,7 @@ class Fidelity:
 
     points: int
     diagonal: float
+    band: float  # the input's fit band ε (fraction of the diagonal) the length thresholds grow with
     input_to_parts: Distances
     parts_to_input: Distances
     coverage: float
@@ -108,7 +117,7 @@ class Fidelity:
         out = asdict(self)
         for key in ("input_to_parts", "parts_to_input"):
             out[key] = {k: r(v) for k, v in out[key].items()}
-        for key in ("diagonal", "coverage", "volume_iou", "mesh_iou"):
+        for key in ("diagonal", "band", "coverage", "volume_iou", "mesh_iou"):
             out[key] = r(out[key])
         out["failures"] = list(self.failures)
         out["passed"] = self.passed
@@ -160,10 +169,10 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.count_nonzero(a & b) / either) if either else 0.0
 
 
-def target_volume(cloud: PointCloud, config=None) -> TargetVolume:
+def target_volume(cloud: PointCloud, config=None) -> tuple[TargetVolume, float]:
     """The input's own solid as ``polysim reconstruct`` builds it (planes, structuring, the whole
     object's signed-distance volume; ``config``: a ``polysim.pipeline.Config``, default settings
-    when None), seeded with 0. Raw noisy points with outliers make a poor volume: thin plates fall
+    when None), seeded with 0, and the fit band ε of its planes (input units). Raw noisy points with outliers make a poor volume: thin plates fall
     between grid nodes and stray normals flip nodes, so the structured samples are used."""
     from importlib import import_module
 
@@ -175,7 +184,8 @@ def target_volume(cloud: PointCloud, config=None) -> TargetVolume:
     if len(planes) == 0:
         raise PolysimError(f"{cloud.name}: no planes found, no target volume to compare with")
     structured = import_module("polysim.structure").structure(cloud, planes, config.stage("structure"))
-    return object_target(structured, projected_inliers(cloud, planes), config.volume, cloud.diagonal)
+    volume = object_target(structured, projected_inliers(cloud, planes), config.volume, cloud.diagonal)
+    return volume, float(structured.epsilon)
 
 
 def mesh_solid(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray] | None:
@@ -187,10 +197,10 @@ def mesh_solid(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray] | None:
 
 def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
             thresholds: FidelityThresholds = FidelityThresholds(),
-            volume: TargetVolume | None = None) -> Fidelity:
+            target: tuple[TargetVolume, float] | None = None) -> Fidelity:
     """Every fidelity measure of ``parts`` against ``cloud`` (its points, oriented normals and, for a
-    mesh input, its mesh) and the thresholds they miss. ``volume``: the input's target volume when
-    already built (else built here by :func:`target_volume`)."""
+    mesh input, its mesh) and the thresholds they miss. ``target``: the input's target volume and
+    fit band ε (input units) when already known (else from :func:`target_volume`)."""
     meshes = [p.mesh() if isinstance(p, Polytope) else p for p in parts]
     if not meshes:
         raise PolysimError(f"{cloud.name}: no parts to measure")
@@ -198,14 +208,16 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
     diag = float(cloud.diagonal)
     if not diag > 0:
         raise PolysimError(f"{cloud.name}: the input has no extent")
+    volume, epsilon = target_volume(cloud) if target is None else target
+    band = float(epsilon) / diag
+    fit = max(thresholds.fit_tolerance, thresholds.noise_scale[0] * band)
     verts, faces = _surface(meshes)
     sq, _, _ = igl.point_mesh_squared_distance(points, verts, faces)
     to_parts = np.sqrt(np.maximum(sq, 0.0)) / diag
     samples, _ = sample_triangles(verts, faces, int(thresholds.surface_samples), np.random.default_rng(0))
     to_input = cKDTree(points).query(samples)[0] / diag
-    coverage = float(np.mean(to_parts <= thresholds.fit_tolerance))
+    coverage = float(np.mean(to_parts <= fit))
 
-    volume = target_volume(cloud) if volume is None else volume
     nodes = volume.nodes
     in_union = union_inside(meshes, nodes)
     volume_iou = _iou(in_union, volume.values.ravel() < 0)
@@ -217,26 +229,33 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
         if in_mesh.sum() * volume.spacing**3 >= thresholds.min_solid_fraction * box:
             mesh_iou = _iou(in_union, in_mesh)
 
-    result = Fidelity(len(points), diag, Distances.of(to_parts), Distances.of(to_input), coverage,
+    result = Fidelity(len(points), diag, band, Distances.of(to_parts), Distances.of(to_input), coverage,
                       volume_iou, mesh_iou, ())
     return Fidelity(**{**result.__dict__, "failures": judge(result, thresholds)})
 
 
+def limits(t: FidelityThresholds, band: float) -> tuple[float, float, float, float]:
+    """(fit tolerance, max mean, max p95, max empty p95) for an input of fit band ``band``."""
+    base = (t.fit_tolerance, t.max_mean_distance, t.max_p95_distance, t.max_empty_p95)
+    return tuple(max(b, k * band) for b, k in zip(base, t.noise_scale))
+
+
 def judge(f: Fidelity, t: FidelityThresholds) -> tuple[str, ...]:
     """The thresholds ``f`` misses, each as a sentence naming the reason."""
+    fit, mean, p95, empty = limits(t, f.band)
     fail = []
-    if f.input_to_parts.mean > t.max_mean_distance:
+    if f.input_to_parts.mean > mean:
         fail.append(f"input points lie {f.input_to_parts.mean:.2%} of the diagonal from the parts on "
-                    f"average (> {t.max_mean_distance:.2%}): the parts are not where the input is")
-    if f.input_to_parts.p95 > t.max_p95_distance:
+                    f"average (> {mean:.2%}): the parts are not where the input is")
+    if f.input_to_parts.p95 > p95:
         fail.append(f"5% of the input points lie over {f.input_to_parts.p95:.2%} of the diagonal from "
-                    f"the parts (> {t.max_p95_distance:.2%}): part of the object is missing or misplaced")
-    if f.parts_to_input.p95 > t.max_empty_p95:
+                    f"the parts (> {p95:.2%}): part of the object is missing or misplaced")
+    if f.parts_to_input.p95 > empty:
         fail.append(f"5% of the parts' surface lies over {f.parts_to_input.p95:.2%} of the diagonal from "
-                    f"any input point (> {t.max_empty_p95:.2%}): parts in empty space")
+                    f"any input point (> {empty:.2%}): parts in empty space")
     if f.coverage < t.min_coverage:
         fail.append(f"coverage {f.coverage:.1%} < {t.min_coverage:.0%}: {1 - f.coverage:.1%} of the input "
-                    f"points are farther than {t.fit_tolerance:.2%} of the diagonal from the parts' surface")
+                    f"points are farther than {fit:.2%} of the diagonal from the parts' surface")
     if f.volume_iou < t.min_volume_iou:
         fail.append(f"volume IoU {f.volume_iou:.3f} with the input's solid < {t.min_volume_iou:g}: "
                     "the parts do not fill the object's volume")
