@@ -27,6 +27,8 @@ from scipy.spatial.transform import Rotation
 
 from exporters.common import fmt_floats as _fmt
 
+from .checks.fidelity import Fidelity, FidelityThresholds, measure
+from .cloud import PointCloud
 from .errors import PolysimError
 from .polytope import Polytope
 
@@ -589,14 +591,25 @@ class CheckReport:
     drops: tuple[DropReport, ...]
     comparisons: tuple[Comparison, ...] = ()
     reference: str | None = None
+    fidelity: Fidelity | None = None  # against the input (``against=``)
+    against: str | None = None
 
     @property
     def passed(self) -> bool:
         return (not self.issues and all(p.passed for p in self.parts) and all(d.passed for d in self.drops)
-                and all(not c.failures for c in self.comparisons))
+                and all(not c.failures for c in self.comparisons)
+                and (self.fidelity is None or self.fidelity.passed))
+
+    def problems(self) -> list[str]:
+        """Every failure, one line each, prefixed by what failed."""
+        return [*self.issues, *(f"{p.name}: {f}" for p in self.parts for f in p.failures),
+                *(f"drop {d.orientation}: {f}" for d in self.drops for f in d.failures),
+                *(f"compare {c.orientation}: {f}" for c in self.comparisons for f in c.failures),
+                *(f"fidelity: {f}" for f in (self.fidelity.failures if self.fidelity else ()))]
 
     def to_dict(self) -> dict:
         out = asdict(self)
+        out["fidelity"] = self.fidelity.to_dict() if self.fidelity is not None else None
         out["passed"] = self.passed
         return _jsonable(out)
 
@@ -620,10 +633,10 @@ class CheckReport:
             lines.append(f"vs {self.reference} [{c.orientation}]: height diff {c.height_diff:.3g} x diag, "
                          f"angle diff {c.angle_diff:.3g} deg  {'ok' if not c.failures else 'FAIL'}"
                          f"{'' if c.judged else ' (not judged)'}")
-        problems = [*self.issues, *(f"{p.name}: {f}" for p in self.parts for f in p.failures),
-                    *(f"drop {d.orientation}: {f}" for d in self.drops for f in d.failures),
-                    *(f"compare {c.orientation}: {f}" for c in self.comparisons for f in c.failures)]
-        lines += [f"  - {msg}" for msg in problems]
+        if self.fidelity is not None:
+            lines.append(f"fidelity vs {self.against}: {self.fidelity.measures()}  "
+                         f"{'ok' if self.fidelity.passed else 'FAIL'}")
+        lines += [f"  - {msg}" for msg in self.problems()]
         lines += [f"  - warning: {p.name}: {w}" for p in self.parts for w in p.warnings]
         lines.append("PASS" if self.passed else "FAIL")
         return "\n".join(lines)
@@ -662,8 +675,12 @@ def _compare(drops: Sequence[DropReport], ref: Sequence[DropReport], diag: float
     return tuple(out)
 
 
-def check(asset: Asset, config: CheckConfig = CheckConfig(), reference: Asset | None = None) -> CheckReport:
-    """Convexity report of every mesh geom, the drop tests, and optionally the comparison."""
+def check(asset: Asset, config: CheckConfig = CheckConfig(), reference: Asset | None = None,
+          against: PointCloud | None = None, thresholds: FidelityThresholds = FidelityThresholds(),
+          target: tuple | None = None) -> CheckReport:
+    """Convexity report of every mesh geom, the drop tests, optionally the comparison with a
+    reference asset and the fidelity to the input cloud ``against`` (``target``: its target
+    volume and fit band when already built, see ``polysim.checks.fidelity.measure``)."""
     parts = tuple(part_report(g.surface(), g.name, config, g.precision) for g in asset.geoms if g.kind == "mesh")
     turns = _orientations(config)
     drops = tuple(drop_test(asset, name, rot, config) for name, rot in turns)
@@ -671,23 +688,47 @@ def check(asset: Asset, config: CheckConfig = CheckConfig(), reference: Asset | 
     if reference is not None:
         ref_drops = [drop_test(reference, name, rot, config) for name, rot in turns]
         comparisons = _compare(drops, ref_drops, asset.diagonal, config)
+    fidelity = None
+    if against is not None:
+        fidelity = measure([g.surface() for g in asset.geoms], against, thresholds, target)
     return CheckReport(asset.name, asset.diagonal, asset.mass, asset.issues, parts, drops, comparisons,
-                       reference.name if reference is not None else None)
+                       reference.name if reference is not None else None, fidelity,
+                       against.name if against is not None else None)
 
 
 def check_parts(parts: Sequence[trimesh.Trimesh], config: CheckConfig = CheckConfig(),
-                reference: Sequence[trimesh.Trimesh] | None = None, name: str = "parts") -> CheckReport:
+                reference: Sequence[trimesh.Trimesh] | None = None, name: str = "parts",
+                against: PointCloud | None = None, thresholds: FidelityThresholds = FidelityThresholds(),
+                target: tuple | None = None) -> CheckReport:
     """``check`` for convex parts given as meshes (mass of their union at ``config.density``)."""
     ref = asset_from_parts(reference, "reference", config.density) if reference is not None else None
-    return check(asset_from_parts(parts, name, config.density), config, ref)
+    return check(asset_from_parts(parts, name, config.density), config, ref, against, thresholds, target)
 
 
-def quick_check(parts: Sequence[trimesh.Trimesh], config: CheckConfig = QUICK) -> CheckReport:
-    """The short check ``polysim reconstruct`` prints: convexity plus a flat and a corner drop."""
-    return check_parts(parts, config)
+def quick_check(parts: Sequence[trimesh.Trimesh], config: CheckConfig = QUICK, against: PointCloud | None = None,
+                thresholds: FidelityThresholds = FidelityThresholds(), target: tuple | None = None) -> CheckReport:
+    """The short check ``polysim reconstruct`` prints: convexity, a flat and a corner drop, and the
+    fidelity to ``against`` when given."""
+    return check_parts(parts, config, against=against, thresholds=thresholds, target=target)
 
 
-def check_asset(path, reference=None, config: CheckConfig = CheckConfig()) -> CheckReport:
-    """``check`` for an asset on disk, optionally against a reference asset on disk."""
+def load_against(path) -> PointCloud:
+    """The input an asset is judged against, read as ``polysim reconstruct`` reads it (meshes
+    sampled, normals oriented, clouds over ``Config.max_points`` voxel-downsampled, seed 0)."""
+    from .downsample import downsample
+    from .pipeline import Config, load_input
+
+    cloud = load_input(Path(path))
+    limit = Config().max_points
+    if limit is not None and len(cloud) > limit:
+        cloud, _ = downsample(cloud, limit, np.random.default_rng(0))
+    return cloud
+
+
+def check_asset(path, reference=None, config: CheckConfig = CheckConfig(), against=None,
+                thresholds: FidelityThresholds = FidelityThresholds()) -> CheckReport:
+    """``check`` for an asset on disk, optionally against a reference asset on disk and the
+    input file (cloud or mesh) ``against``."""
     ref = load_asset(reference, config.density) if reference is not None else None
-    return check(load_asset(path, config.density), config, ref)
+    cloud = load_against(against) if against is not None else None
+    return check(load_asset(path, config.density), config, ref, cloud, thresholds)

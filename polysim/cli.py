@@ -15,6 +15,9 @@ from importlib import import_module
 from . import __version__
 from .errors import PolysimError
 
+#: Exit status of an unexpected exception (EX_SOFTWARE): a crash is never a failed check (1).
+INTERNAL_ERROR = 70
+
 # Subcommands, in the order --help lists them.
 COMMANDS: list[str] = ["reconstruct", "demo", "export", "check"]
 
@@ -72,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `polysim ... | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except Exception as exc:  # a bug: never exit 1 (a failed check) or 2 (bad input) for it
+        print(f"polysim: internal error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+              " (a bug; please report it)", file=sys.stderr)
+        return INTERNAL_ERROR
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

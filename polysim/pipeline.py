@@ -211,6 +211,8 @@ class Reconstruction:
         name: the input's name (file stem), used for output files.
         units: the input's units ("input" when unknown).
         diagonal: the input's bounding-box diagonal (the scale of every relative threshold).
+        fidelity: the parts measured against the cloud and its target volume
+            (``polysim.checks.fidelity.Fidelity``).
         volume: the whole object's target volume (the one the solver fits with the default
             ``volume.source``; built from the same samples otherwise), which fidelity judges against.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
@@ -230,6 +232,7 @@ class Reconstruction:
     diagonal: float = 0.0
     info: dict = field(default_factory=dict, compare=False)
     volume: TargetVolume | None = field(default=None, compare=False, repr=False)
+    fidelity: Any = field(default=None, compare=False)
 
     def meshes(self) -> list:
         """One outward-wound convex ``trimesh.Trimesh`` per part."""
@@ -251,6 +254,7 @@ class Reconstruction:
                 }
                 for p in self.polytopes
             ],
+            "fidelity": self.fidelity.to_dict() if self.fidelity is not None else None,
             "timings": {k: float(v) for k, v in self.timings.items()} if timings else {},
             "config": self.config.to_dict(),
         }
@@ -492,9 +496,12 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                 continue
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
+    with progress.stage("fidelity"):
+        fidelity = import_module("polysim.checks.fidelity").measure(
+            [p.mesh() for p in parts], cloud, target=(target, float(structured.epsilon)))
     return Reconstruction(
         polytopes=parts, planes=planes, clusters=clusters, structured=structured,
         timings=dict(progress.timings), config=config, cloud=cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal),
-        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target,
+        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
     )

@@ -30,6 +30,15 @@ PALETTE = np.array([
     [0.55, 0.34, 0.29], [0.89, 0.47, 0.76], [0.74, 0.74, 0.13], [0.09, 0.75, 0.81], [0.50, 0.50, 0.50],
 ])
 MAX_POINTS = 2500
+#: Colours of the input points by their distance to the parts, in multiples of the fit tolerance:
+#: within it, up to 2x, up to 4x, beyond (green, yellow, orange, red).
+DISTANCE_COLOURS = np.array([[0.10, 0.62, 0.20], [0.85, 0.75, 0.05], [0.95, 0.45, 0.05], [0.85, 0.05, 0.05]])
+DISTANCE_STEPS = (1.0, 2.0, 4.0)
+
+
+def distance_bins(distances: np.ndarray, tolerance: float) -> np.ndarray:
+    """(n,) index into ``DISTANCE_COLOURS`` of each distance (same units as ``tolerance``)."""
+    return np.digitize(np.asarray(distances, np.float64), tolerance * np.asarray(DISTANCE_STEPS), right=True)
 
 
 def _subsample(points: np.ndarray, count: int) -> np.ndarray:
@@ -52,15 +61,20 @@ def _mesh_xml(name: str, vertices: np.ndarray, faces: np.ndarray) -> str:
     return f'<mesh name="{name}" vertex="{v}" face="{f}"/>'
 
 
-def _mjcf(points: np.ndarray, meshes: Sequence, size: int, diag: float) -> str:
-    """Scene: group 1 = points (large), group 2 = parts, group 3 = points (small, faint)."""
+def _mjcf(points: np.ndarray, meshes: Sequence, size: int, diag: float, bins: np.ndarray | None = None) -> str:
+    """Scene: group 1 = points (large; coloured by ``bins`` when given), group 2 = parts, group 3 =
+    points (small, faint)."""
     assets, geoms = [], []
     for i, m in enumerate(meshes):
         assets.append(_mesh_xml(f"part{i}", m.vertices, m.faces))
         r, g, b = PALETTE[i % len(PALETTE)]
         geoms.append(f'<geom type="mesh" mesh="part{i}" group="2" rgba="{r} {g} {b} 1"/>')
-    for name, radius, group, rgba in (("big", 0.005, 1, "0.15 0.15 0.15 1"), ("small", 0.0025, 3, "0.1 0.1 0.1 0.6")):
-        assets.append(_mesh_xml(f"points_{name}", *_octahedra(points, radius * diag)))
+    sets = [("big", points, 0.005, 1, "0.15 0.15 0.15 1"), ("small", points, 0.0025, 3, "0.1 0.1 0.1 0.6")]
+    if bins is not None:
+        sets[:1] = [(f"big{k}", points[bins == k], 0.005, 1, "{} {} {} 1".format(*DISTANCE_COLOURS[k]))
+                    for k in range(len(DISTANCE_COLOURS)) if np.any(bins == k)]
+    for name, pts, radius, group, rgba in sets:
+        assets.append(_mesh_xml(f"points_{name}", *_octahedra(pts, radius * diag)))
         geoms.append(f'<geom type="mesh" mesh="points_{name}" group="{group}" rgba="{rgba}"/>')
     return (
         '<mujoco><compiler boundmass="1e-6" boundinertia="1e-9"/>'
@@ -87,13 +101,14 @@ _IN_PROCESS_FAILED: list[bool] = []
 CHILD_TIMEOUT = 120.0
 
 
-def _render_mujoco(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray:
+def _render_mujoco(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
     lo, hi = points.min(axis=0), points.max(axis=0)
     centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
-    model = mujoco.MjModel.from_xml_string(_mjcf(_subsample(points, MAX_POINTS), meshes, size, diag))
+    shown = None if bins is None else _subsample(bins, MAX_POINTS)
+    model = mujoco.MjModel.from_xml_string(_mjcf(_subsample(points, MAX_POINTS), meshes, size, diag, shown))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     renderer = mujoco.Renderer(model, size, size)
@@ -114,7 +129,7 @@ def _render_mujoco(points: np.ndarray, meshes: Sequence, size: int, views) -> np
     return np.concatenate(rows, axis=0)
 
 
-def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray:
+def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -122,12 +137,13 @@ def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views) -
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     pts = _subsample(points, MAX_POINTS)
+    colour = "k" if bins is None else DISTANCE_COLOURS[_subsample(bins, MAX_POINTS)]
     lo, hi = points.min(axis=0), points.max(axis=0)
     fig = plt.figure(figsize=(3 * len(views), 6), dpi=size / 3)
     for row in range(2):
         for j, (az, el) in enumerate(views):
             ax = fig.add_subplot(2, len(views), row * len(views) + j + 1, projection="3d")
-            ax.scatter(*pts.T, s=0.5, c="k", alpha=1.0 if row == 0 else 0.3)
+            ax.scatter(*pts.T, s=0.5, c=colour if row == 0 else "k", alpha=1.0 if row == 0 else 0.3)
             if row == 1:
                 for i, m in enumerate(meshes):
                     tri = np.asarray(m.vertices)[np.asarray(m.faces)]
@@ -145,11 +161,13 @@ def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views) -
     return img
 
 
-def _render_child(points: np.ndarray, meshes: Sequence, size: int, views) -> np.ndarray | None:
+def _render_child(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray | None:
     """:func:`_render_mujoco` in a child process with ``MUJOCO_GL=egl``; None when it fails."""
     with tempfile.TemporaryDirectory(prefix="polysim-preview-") as tmp:
         src, out = Path(tmp) / "scene.npz", Path(tmp) / "image.npy"
         arrays = {"points": points, "size": np.array(size), "views": np.asarray(views, dtype=np.float64)}
+        if bins is not None:
+            arrays["bins"] = np.asarray(bins, np.int64)
         for i, m in enumerate(meshes):
             arrays[f"mesh_v{i}"], arrays[f"mesh_f{i}"] = np.asarray(m.vertices), np.asarray(m.faces)
         np.savez(src, **arrays)
@@ -166,28 +184,32 @@ def _render_child(points: np.ndarray, meshes: Sequence, size: int, views) -> np.
         return np.load(out, allow_pickle=False)
 
 
-def render_image(points: np.ndarray, meshes: Sequence, size: int = 360, views=VIEWS) -> tuple[np.ndarray, str]:
+def render_image(points: np.ndarray, meshes: Sequence, size: int = 360, views=VIEWS,
+                 bins: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     """The preview image (h, w, 3) uint8 and how it was drawn: "mujoco" (here), "mujoco-child" (in
-    a child process, see the module docstring) or "matplotlib" (no GL context could be made)."""
+    a child process, see the module docstring) or "matplotlib" (no GL context could be made).
+    ``bins``: per point, its colour in ``DISTANCE_COLOURS`` (None: all dark)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if mujoco_backend() == "egl" and not _IN_PROCESS_FAILED:
         try:
-            return _render_mujoco(pts, meshes, size, views), "mujoco"
+            return _render_mujoco(pts, meshes, size, views, bins), "mujoco"
         except Exception:  # no EGL device or driver: never try a second context in this process
             _IN_PROCESS_FAILED.append(True)
-    image = _render_child(pts, meshes, size, views)
+    image = _render_child(pts, meshes, size, views, bins)
     if image is not None:
         return image, "mujoco-child"
-    return _render_matplotlib(pts, meshes, size, views), "matplotlib"
+    return _render_matplotlib(pts, meshes, size, views, bins), "matplotlib"
 
 
 def render_preview(path: str | os.PathLike, points: np.ndarray, meshes: Sequence, size: int = 360,
-                   views=VIEWS) -> Path:
-    """Write a PNG: top row the input points, bottom row the parts (one colour each) over faint
-    points, one column per view. Written atomically; returns the path."""
+                   views=VIEWS, distances: np.ndarray | None = None, tolerance: float | None = None) -> Path:
+    """Write a PNG: top row the input points (coloured by ``distances`` to the parts against the fit
+    ``tolerance`` when given: green within it, yellow, orange, red beyond 4x), bottom row the parts
+    (one colour each) over faint points, one column per view. Written atomically; returns the path."""
     from .atomic import atomic_write
 
-    image, _ = render_image(points, meshes, size, views)
+    bins = None if distances is None or tolerance is None else distance_bins(distances, tolerance)
+    image, _ = render_image(points, meshes, size, views, bins)
     import io
 
     import matplotlib
@@ -208,7 +230,8 @@ def _child_main(src: str, out: str) -> None:
     count = sum(1 for k in data.files if k.startswith("mesh_v"))
     meshes = [trimesh.Trimesh(data[f"mesh_v{i}"], data[f"mesh_f{i}"], process=False) for i in range(count)]
     views = [tuple(v) for v in data["views"]]
-    np.save(out, _render_mujoco(data["points"], meshes, int(data["size"]), views), allow_pickle=False)
+    bins = data["bins"] if "bins" in data.files else None
+    np.save(out, _render_mujoco(data["points"], meshes, int(data["size"]), views, bins), allow_pickle=False)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ give the same numbers.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Sequence
 
 import igl
@@ -98,12 +98,14 @@ class Fidelity:
     points: int
     diagonal: float
     band: float  # the input's fit band ε (fraction of the diagonal) the length thresholds grow with
+    fit_tolerance: float  # the coverage distance used (fraction of the diagonal)
     input_to_parts: Distances
     parts_to_input: Distances
     coverage: float
     volume_iou: float
     mesh_iou: float | None  # None: the input is not a mesh, or bounds no solid
     failures: tuple[str, ...]
+    distances: np.ndarray | None = field(default=None, compare=False, repr=False)  # per input point
 
     @property
     def passed(self) -> bool:
@@ -115,21 +117,26 @@ class Fidelity:
             return None if v is None else float(f"{v:.{digits}g}")
 
         out = asdict(self)
+        out.pop("distances")
         for key in ("input_to_parts", "parts_to_input"):
             out[key] = {k: r(v) for k, v in out[key].items()}
-        for key in ("diagonal", "band", "coverage", "volume_iou", "mesh_iou"):
+        for key in ("diagonal", "band", "fit_tolerance", "coverage", "volume_iou", "mesh_iou"):
             out[key] = r(out[key])
         out["failures"] = list(self.failures)
         out["passed"] = self.passed
         return out
 
-    def line(self) -> str:
-        """One line for a summary: the measures, then PASS or the first failure."""
+    def measures(self) -> str:
+        """The measures in one line."""
         mesh = "" if self.mesh_iou is None else f", mesh IoU {self.mesh_iou:.3f}"
-        verdict = "PASS" if self.passed else f"FAIL ({'; '.join(self.failures)})"
         return (f"input->parts mean {self.input_to_parts.mean:.2%} p95 {self.input_to_parts.p95:.2%} "
                 f"of diag, parts->input p95 {self.parts_to_input.p95:.2%}, coverage "
-                f"{self.coverage:.1%}, volume IoU {self.volume_iou:.3f}{mesh}: {verdict}")
+                f"{self.coverage:.1%}, volume IoU {self.volume_iou:.3f}{mesh}")
+
+    def line(self) -> str:
+        """One line for a summary: the measures, then PASS or FAIL and every reason."""
+        verdict = "PASS" if self.passed else f"FAIL ({'; '.join(self.failures)})"
+        return f"{self.measures()}: {verdict}"
 
 
 def _surface(parts: Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
@@ -229,9 +236,9 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
         if in_mesh.sum() * volume.spacing**3 >= thresholds.min_solid_fraction * box:
             mesh_iou = _iou(in_union, in_mesh)
 
-    result = Fidelity(len(points), diag, band, Distances.of(to_parts), Distances.of(to_input), coverage,
-                      volume_iou, mesh_iou, ())
-    return Fidelity(**{**result.__dict__, "failures": judge(result, thresholds)})
+    result = Fidelity(len(points), diag, band, fit, Distances.of(to_parts), Distances.of(to_input), coverage,
+                      volume_iou, mesh_iou, (), to_parts)
+    return replace(result, failures=judge(result, thresholds))
 
 
 def limits(t: FidelityThresholds, band: float) -> tuple[float, float, float, float]:

@@ -17,10 +17,11 @@ def register(subparsers) -> None:
         help="reconstruct a solid as convex polytopes and write JSON, preview and physics assets",
         description="Fit planes, find convex polytopes bounded by them (whole object by default, or "
         "per weakly convex cluster with --clustering) and write OUTDIR/<name>.polytopes.json, "
-        "OUTDIR/<name>.preview.png and MJCF/URDF/glTF assets, then run the quick MuJoCo physics check "
-        "(convexity per part, a flat and a corner drop) and print its table. The exit code is 0 "
-        "whenever the assets were written, even when that check fails: the summary then says "
-        "'check FAIL' (use `polysim check` on the assets for a CI gate).",
+        "OUTDIR/<name>.preview.png and MJCF/URDF/glTF assets, measure the parts' fidelity to the input "
+        "and run the quality check: fidelity thresholds plus the quick MuJoCo physics check "
+        "(convexity per part, a flat and a corner drop). Exit status 0 when everything passes, 3 when "
+        "the outputs were written but the quality check failed (the last line says so), 2 for bad "
+        "input or usage.",
     )
     add_arguments(p)
     p.set_defaults(func=run)
@@ -42,7 +43,8 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--formats", default=DEFAULT_FORMATS,
                    help=f"comma list of mjcf,urdf,gltf, or 'none' (default {DEFAULT_FORMATS})")
     p.add_argument("--no-preview", action="store_true", help="do not render the preview PNG")
-    p.add_argument("--no-check", action="store_true", help="skip the quick MuJoCo physics check")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the quality check (physics and fidelity verdict; fidelity is still measured)")
     p.add_argument("--timings", action="store_true",
                    help="store stage timings in the JSON (then reruns are no longer byte-identical)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -103,17 +105,22 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
             written = export(result.meshes(), outdir, title, formats=formats,
                              options=ExportOptions(overwrite=args.overwrite))
     result.write_json(json_path, timings=args.timings)
+    fidelity = result.fidelity
     if not args.no_preview:
         with progress.stage("preview"):
             from ..preview import render_preview
 
-            render_preview(preview_path, result.cloud.points, result.meshes())
+            render_preview(preview_path, result.cloud.points, result.meshes(), distances=fidelity.distances,
+                           tolerance=fidelity.fit_tolerance)
     report = None
     if not getattr(args, "no_check", False):
         with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
-            from ..check import quick_check
+            from ..check import QUICK, quick_check
 
-            report = quick_check(result.meshes())
+            budget = ExportOptions().maxhullvert  # the limit the exporter was asked to respect
+            config = dataclasses.replace(QUICK, max_vertices=budget)
+            report = quick_check(result.meshes(), config, against=result.cloud,
+                                 target=(result.volume, float(result.structured.epsilon)))
         if not args.quiet:
             print(report.table())
     print(summary(result, input_path, report))
@@ -122,6 +129,11 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
         print(f"  preview  {preview_path}")
     for key, path in written.items():
         print(f"  {key:8s} {path}")
+    if report is not None and not report.passed:
+        problems = report.problems()
+        print(f"polysim: outputs written, but the quality check FAILED ({len(problems)} problem(s); "
+              f"first: {problems[0]}); exit status 3")
+        return 3
     return 0
 
 
@@ -145,8 +157,8 @@ def planned_assets(outdir: Path, stem: str, formats: tuple[str, ...]) -> list[Pa
 
 
 def summary(result, input_path, check=None) -> str:
-    """Parts, their fit, seconds per stage, and the quick physics check's verdict (``check``, a
-    ``polysim.check.CheckReport``, or None when skipped), in a few lines."""
+    """Parts, their fit, seconds per stage, their fidelity to the input, and the quality check's
+    verdict (``check``, a ``polysim.check.CheckReport``, or None when skipped), in a few lines."""
     scores = [p.score for p in result.polytopes]
     lines = [
         f"{input_path}: {len(result.polytopes)} convex part(s) from {len(result.planes)} planes and "
@@ -160,11 +172,12 @@ def summary(result, input_path, check=None) -> str:
                      f"(max_points {result.config.max_points})")
     if result.info.get("time_limit_reached"):
         lines.append(f"  warning  time limit reached ({result.config.time_limit:g} s): best result so far")
+    if result.fidelity is not None:
+        lines.append(f"  fidelity {result.fidelity.measures()}")
     if check is not None:
-        failures = [*check.issues, *(f"{p.name}: {f}" for p in check.parts for f in p.failures),
-                    *(f"drop {d.orientation}: {f}" for d in check.drops for f in d.failures)]
+        failures = check.problems()
         verdict = "PASS" if check.passed else f"FAIL ({len(failures)} problem(s): {'; '.join(failures[:3])})"
-        lines.append(f"  check    {verdict} [quick MuJoCo check: {len(check.parts)} part(s), "
+        lines.append(f"  check    {verdict} [fidelity and quick MuJoCo check: {len(check.parts)} part(s), "
                      f"{len(check.drops)} drop(s)]")
     return "\n".join(lines)
 
