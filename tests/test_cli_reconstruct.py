@@ -31,10 +31,13 @@ def test_reconstruct_writes_json_preview_and_assets(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "2 convex part(s)" in proc.stdout and "time" in proc.stdout
     assert "[planes]" in proc.stderr and "object [" in proc.stderr  # stage names and the EA bar
-    # the quick physics check: its table, then its verdict in the summary (the exit code stays 0)
+    # the quality check: its table, then its verdict in the summary (it passes: exit code 0)
     assert "corner" in proc.stdout and re.search(r"^  check    (PASS|FAIL) .*2 part\(s\), 2 drop\(s\)", proc.stdout, re.M)
     doc = json.loads((out / "l_bracket_scan.polytopes.json").read_text())
     assert doc["schema"] == 1 and len(doc["polytopes"]) == 2
+    fid = doc["fidelity"]  # the parts against the scan they came from
+    assert fid["passed"] and fid["failures"] == [] and fid["volume_iou"] > 0.9 and fid["coverage"] > 0.9
+    assert fid["input_to_parts"]["p95"] < 0.02 and re.search(r"^  fidelity input->parts mean", proc.stdout, re.M)
     png = (out / "l_bracket_scan.preview.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert (out / "l_bracket_scan.xml").is_file() and (out / "l_bracket_scan.urdf").is_file()
@@ -82,21 +85,26 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
         assert [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()] == [existing]
 
 
-def test_a_failing_physics_check_is_reported_but_keeps_exit_code_zero(tmp_path, capsys, monkeypatch):
+def test_a_failing_quality_check_exits_3_and_says_so_in_the_last_line(tmp_path, capsys, monkeypatch):
     import dataclasses
 
     import polysim.check as check
 
     strict = dataclasses.replace(check.QUICK, max_vertices=4)  # every box part (8 corners) is over budget
-    monkeypatch.setattr(check, "quick_check", lambda parts: check.check_parts(parts, strict))
+    real = check.quick_check
+    monkeypatch.setattr(check, "quick_check", lambda parts, config, **kw: real(parts, strict, **kw))
     args = [str(demo_input()), "-o", str(tmp_path / "a"), "--formats", "none", "--no-preview", "--quiet"]
-    assert main(["reconstruct", *args]) == 0
+    assert main(["reconstruct", *args]) == 3
     out = capsys.readouterr().out
     assert re.search(r"^  check    FAIL \(\d+ problem\(s\): part00: .*vertices", out, re.M)
+    last = out.strip().splitlines()[-1]
+    assert "quality check FAILED" in last and "exit status 3" in last and "vertices" in last
     assert "settle s" not in out  # --quiet: the verdict without the table
-    assert (tmp_path / "a" / "l_bracket_scan.polytopes.json").is_file()
+    assert (tmp_path / "a" / "l_bracket_scan.polytopes.json").is_file()  # the outputs are written
     assert main(["reconstruct", *args, "--no-check", "--overwrite"]) == 0
-    assert "  check    " not in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "  check    " not in out and "  fidelity input->parts" in out  # measured, not judged
+
 
 def test_config_file_and_clustering_flags(tmp_path):
     config = tmp_path / "c.toml"
