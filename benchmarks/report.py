@@ -24,7 +24,8 @@ from polysim.atomic import atomic_write
 COLUMNS = (
     "case", "group", "method", "base_method", "seed", "solid", "file", "n_points", "noise", "outliers",
     "judged", "true_parts", "parts", "exact_count", "iou", "dist_mean", "dist_p95", "fit_median", "fit_p95",
-    "convex_ok", "drop_ok", "check_failures", "stages", "time_total", "rss_base_mb", "rss_peak_mb",
+    "convex_ok", "drop_ok", "check_failures", "fid_mean", "fid_p95", "fid_empty_p95", "fid_coverage",
+    "fid_volume_iou", "fid_mesh_iou", "fid_ok", "fid_failures", "against_ok", "against_failures", "stages", "time_total", "rss_base_mb", "rss_peak_mb",
     "result_hash", "extra", "status", "error",
 )
 POLYSIM = ("polysim-ea", "polysim-exact")
@@ -317,6 +318,38 @@ def _summary_row(s: dict) -> list:
             _pct(s["drop_ok_rate"]) + "%"]
 
 
+def fidelity_section(records, methods) -> list[str]:
+    """Fidelity of every method's outputs to their input (``polysim.checks.fidelity``) on the judged
+    cases, and the ``check --against`` verdicts where that mode ran; then the real files."""
+    lines = ["## Fidelity to the input (judged cases; `polysim.checks.fidelity`)", ""]
+    rows = []
+    for m in methods:
+        rs = [r for r in records if r["method"] == m and r["judged"] and r["fid_ok"] is not None]
+        if not rs:
+            continue
+        against = [r for r in rs if r["against_ok"] is not None]
+        rows.append([m, len(rs), f"{sum(r['fid_ok'] for r in rs)}/{len(rs)}",
+                     f"{sum(r['against_ok'] for r in against)}/{len(against)}" if against else "–",
+                     _pct(max(r["fid_mean"] for r in rs)), _pct(max(r["fid_p95"] for r in rs)),
+                     _pct(max(r["fid_empty_p95"] for r in rs)), _fmt(min(r["fid_coverage"] for r in rs)),
+                     _fmt(min(r["fid_volume_iou"] for r in rs))])
+    lines.append(_table(["method", "cases", "fidelity pass", "check --against pass", "max mean in→parts %",
+                         "max p95 in→parts %", "max p95 parts→in %", "min coverage", "min volume IoU"], rows))
+    lines.append("")
+    real = [r for r in records if r["group"] == "real" and r["fid_ok"] is not None and r["base_method"] in POLYSIM]
+    if real:
+        lines.append("Real files (polysim):")
+        lines.append("")
+        lines.append(_table(["file", "method", "parts", "in→parts p95 %", "parts→in p95 %", "coverage", "volume IoU",
+                             "mesh IoU", "fidelity", "check --against", "first failure"],
+                            [[r["file"], r["method"], _fmt(r["parts"], "d"), _pct(r["fid_p95"]), _pct(r["fid_empty_p95"]),
+                              _fmt(r["fid_coverage"]), _fmt(r["fid_volume_iou"]), _fmt(r["fid_mesh_iou"]),
+                              _pf(r["fid_ok"]), _pf(r["against_ok"]),
+                              ((r["against_failures"] or r["fid_failures"] or [""])[0])[:90]] for r in real]))
+        lines.append("")
+    return lines
+
+
 def markdown(records, meta, targ, scal) -> str:
     methods = [m for m in POLYSIM + PEERS + ("oracle",) if any(r["method"] == m for r in records)]
     lines = ["# polysim benchmark", ""]
@@ -357,6 +390,7 @@ def markdown(records, meta, targ, scal) -> str:
             rows.append(_summary_row(s))
     lines.append(_table(head, rows))
     lines.append("")
+    lines += fidelity_section(records, methods)
     lines.append("## Targets (issues 5 and 9)")
     lines.append("")
     lines.append(_table(["issue", "method", "target", "measured", "result"],
@@ -448,10 +482,11 @@ def markdown(records, meta, targ, scal) -> str:
                          _pct(r["dist_mean"]), _pct(r["dist_p95"]),
                          _pf(None if r["dist_mean"] is None else r["dist_mean"] <= DIST_MAX),
                          _pct(r["fit_median"]), _fmt(r["convex_ok"]), _fmt(r["drop_ok"]),
+                         _pf(r["fid_ok"]), _fmt(r["fid_volume_iou"]),
                          _fmt(r["time_total"], ".2f"), *ratio, _fmt(r["rss_peak_mb"], ".0f"),
                          stat if r["status"] != "ok" else ""])
     lines.append(_table(["case", "method", "true", "found", "count", "IoU", "IoU≥.95", "dist %", "p95 %",
-                         "dist≤.3%", "fit med %", "convex", "drop", "s", "t/coacd-p", "t/coacd-x", "peak MB",
+                         "dist≤.3%", "fit med %", "convex", "drop", "fidelity", "IoU vs input", "s", "t/coacd-p", "t/coacd-x", "peak MB",
                          "note"], rows))
     lines.append("")
     lines.append("*fit med %*: median distance from the input points to the parts' union (outliers included), "

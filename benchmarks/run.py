@@ -95,11 +95,11 @@ def write_json(path: Path, data) -> None:
     atomic_write(path, (json.dumps(data, indent=1, sort_keys=True, allow_nan=True) + "\n").encode())
 
 
-def launch(case, method: str, out: Path, timeout: float, threads: int, check: bool) -> dict:
+def launch(case, method: str, out: Path, timeout: float, threads: int, check: bool, against: bool = False) -> dict:
     """Run one (case, method) in a subprocess; its record (or a failure record) is returned."""
     dest = run_file(out, case, method)
     log = dest.with_suffix(".log")
-    spec = {"case": case.to_dict(), "method": method, "check": check}
+    spec = {"case": case.to_dict(), "method": method, "check": check, "against": against}
     env = dict(os.environ)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
         env[var] = str(threads)
@@ -130,6 +130,8 @@ def base_record(case, method: str) -> dict:
         "outliers": case.outliers, "judged": case.judged, "true_parts": case.true_parts,
         "parts": None, "exact_count": None, "iou": None, "dist_mean": None, "dist_p95": None,
         "fit_median": None, "fit_p95": None, "convex_ok": None, "drop_ok": None, "check_failures": None,
+        "fid_mean": None, "fid_p95": None, "fid_empty_p95": None, "fid_coverage": None, "fid_volume_iou": None,
+        "fid_mesh_iou": None, "fid_ok": None, "fid_failures": None, "against_ok": None, "against_failures": None,
         "stages": {}, "time_total": None, "rss_base_mb": None, "rss_peak_mb": None,
         "result_hash": None, "extra": {}, "status": "pending", "error": None,
     }
@@ -212,6 +214,45 @@ def score(record: dict, parts: list, built) -> None:
         record["fit_median"], record["fit_p95"] = float(np.median(dist)), float(np.percentile(dist, 95))
 
 
+def fidelity(record: dict, parts: list, built) -> None:
+    """The fidelity columns: ``polysim.checks.fidelity.measure`` of the parts against the cloud the
+    method was given (prepared as ``polysim reconstruct`` prepares it), for every method alike."""
+    from polysim.checks.fidelity import measure
+    from polysim.io import prepare_cloud
+
+    try:
+        fid = measure(parts, prepare_cloud(built.cloud))
+    except Exception as exc:  # a peer's odd hull must not lose the run's other numbers
+        record["extra"]["fidelity"] = f"failed: {type(exc).__name__}: {exc}"
+        return
+    record.update(fid_mean=fid.input_to_parts.mean, fid_p95=fid.input_to_parts.p95,
+                  fid_empty_p95=fid.parts_to_input.p95, fid_coverage=fid.coverage,
+                  fid_volume_iou=fid.volume_iou, fid_mesh_iou=fid.mesh_iou, fid_ok=fid.passed,
+                  fid_failures=list(fid.failures))
+
+
+def check_against(record: dict, parts: list, built) -> None:
+    """``polysim check ASSET --against INPUT`` (the full check) on the MJCF and GLB written from the
+    parts, against the input file (real cases) or the cloud written as PLY (synthetic cases)."""
+    from exporters import export
+    from polysim.check import check_asset
+    from polysim.io import save_ply
+
+    with tempfile.TemporaryDirectory(prefix="polysim-against-") as tmp:
+        if built.case.path is not None:
+            source = cases_mod.DATA_DIR / built.case.path
+        else:
+            source = Path(tmp) / f"{built.case.id}.ply"
+            save_ply(source, built.cloud.points, built.cloud.normals)
+        written = export(parts, Path(tmp) / "out", "asset", formats=("mjcf", "gltf"))
+        problems = []
+        for key in ("mjcf", "gltf"):
+            report = check_asset(written[key], against=source)
+            problems += [f"{key}: {p}" for p in report.problems()]
+    record["against_ok"] = not problems
+    record["against_failures"] = problems
+
+
 def physics(record: dict, parts: list) -> None:
     """Convexity report and drop tests (``polysim.check.quick_check``), when that module is there."""
     try:
@@ -259,8 +300,12 @@ def worker(spec: dict, dest: Path) -> int:
             record["status"] = "skipped"
         else:
             score(record, parts, built)
+            if parts:
+                fidelity(record, parts, built)
             if spec.get("check", True) and parts:
                 physics(record, parts)
+            if spec.get("against") and parts:
+                check_against(record, parts, built)
             record["status"] = "ok"
     except Exception as exc:
         record["status"] = "error"
@@ -290,6 +335,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--snapshot", nargs="?", const="HEAD", default=None, metavar="REV",
                     help="measure a commit (default HEAD; git archive in a temp folder), not the working tree")
     ap.add_argument("--no-check", action="store_true", help="skip the MuJoCo convexity and drop tests")
+    ap.add_argument("--check-against", action="store_true",
+                    help="also run the full `polysim check --against INPUT` on the MJCF and GLB of every output")
     ap.add_argument("--worker", nargs=2, metavar=("SPEC", "DEST"), help=argparse.SUPPRESS)
     return ap.parse_args(argv)
 
@@ -364,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
             record.update(status="not-run", error=f"not started: --budget {args.budget:g} min reached")
             write_json(dest, record)
             return record
-        record = launch(case, method, out, timeout, args.threads, not args.no_check)
+        record = launch(case, method, out, timeout, args.threads, not args.no_check, args.check_against)
         iou = record.get("iou")
         print(f"[{i + 1}/{len(pairs)}] {case.id} {method}: {record['status']}"
               f" parts={record.get('parts')}/{case.true_parts} iou={'-' if iou is None else f'{iou:.3f}'}"
