@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from ..cloud import PointCloud
 from ..errors import PolysimError
-from ..polytope import Polytope, union_mesh
+from ..polytope import Polytope
 from ..shapes import sample_triangles
 from ..volume import TargetVolume
 
@@ -139,17 +139,27 @@ class Fidelity:
         return f"{self.measures()}: {verdict}"
 
 
-def _surface(parts: Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and faces of the union's boundary; the parts' own surfaces when they are not closed
-    enough for a boolean union (faces inside other parts then count as surface)."""
-    try:
-        mesh = union_mesh(list(parts))
-        if len(mesh.faces):
-            return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
-    except Exception:  # open or broken parts: no manifold union
-        pass
+def _concatenated(parts: Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
     merged = trimesh.util.concatenate(list(parts))
     return np.asarray(merged.vertices, np.float64), np.asarray(merged.faces, np.int64)
+
+
+def distance_to_union(parts: Sequence[trimesh.Trimesh], points: np.ndarray) -> np.ndarray:
+    """(n,) distance of each point to the boundary of the parts' union, without a boolean union:
+    outside every part, the distance to the nearest part; inside, the depth in the part it is
+    deepest in (exact for one part, a lower bound where parts overlap). A boolean union of parts
+    that touch keeps or drops the wall between them depending on float rounding (a file's float32
+    parts and their float64 originals differed by 20% on a real scan); this does not."""
+    outside = np.full(len(points), np.inf)
+    depth = np.zeros(len(points))
+    for part in parts:  # a loop over the (few) parts; each query is vectorised over the points
+        sq, _, _ = igl.point_mesh_squared_distance(points, np.asarray(part.vertices, np.float64),
+                                                   np.asarray(part.faces, np.int64))
+        dist = np.sqrt(np.maximum(sq, 0.0))
+        within = inside(part.vertices, part.faces, points)
+        outside = np.where(within, outside, np.minimum(outside, dist))
+        depth = np.where(within, np.maximum(depth, dist), depth)
+    return np.where(depth > 0, depth, outside)
 
 
 def inside(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -169,6 +179,21 @@ def union_inside(parts: Sequence[trimesh.Trimesh], queries: np.ndarray) -> np.nd
         if box.any():
             hit[box] |= inside(part.vertices, part.faces, queries[box])
     return hit
+
+
+def boundary_samples(parts: Sequence[trimesh.Trimesh], verts: np.ndarray, faces: np.ndarray, count: int,
+                     diag: float, step: float = 1e-5) -> np.ndarray:
+    """Seeded samples of the union's surface: ``count`` samples of the parts' surfaces (vertices,
+    faces), keeping those that bound the union: just behind them inside a part, just in front
+    outside every part (``step`` of the diagonal). Faces inside other parts, and faces where two
+    parts touch, are not surface."""
+    samples, face = sample_triangles(verts, faces, count, np.random.default_rng(0))
+    tri = verts[faces[face]]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    delta = step * diag * normal
+    real = union_inside(parts, samples - delta) & ~union_inside(parts, samples + delta)
+    return samples[real] if real.any() else samples
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -218,10 +243,8 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
     volume, epsilon = target_volume(cloud) if target is None else target
     band = float(epsilon) / diag
     fit = max(thresholds.fit_tolerance, thresholds.noise_scale[0] * band)
-    verts, faces = _surface(meshes)
-    sq, _, _ = igl.point_mesh_squared_distance(points, verts, faces)
-    to_parts = np.sqrt(np.maximum(sq, 0.0)) / diag
-    samples, _ = sample_triangles(verts, faces, int(thresholds.surface_samples), np.random.default_rng(0))
+    to_parts = distance_to_union(meshes, points) / diag
+    samples = boundary_samples(meshes, *_concatenated(meshes), int(thresholds.surface_samples), diag)
     to_input = cKDTree(points).query(samples)[0] / diag
     coverage = float(np.mean(to_parts <= fit))
 
