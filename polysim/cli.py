@@ -12,8 +12,8 @@ import signal
 import sys
 from importlib import import_module
 
-from . import __version__
-from .errors import PolysimError
+from polysim import __version__
+from polysim.errors import PolysimError
 
 #: Exit status of an unexpected exception (EX_SOFTWARE): a crash is never a failed check (1).
 INTERNAL_ERROR = 70

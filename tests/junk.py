@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from polysim.cloud import PointCloud
+from polysim.geometry.cloud import PointCloud
 from polysim.io import prepare_cloud
-from polysim.polytope import Polytope
-from polysim.shapes import TestSolid, get_solid, sample_surface
+from polysim.geometry.polytope import Polytope
+from polysim.evaluation.shapes import TestSolid, get_solid, sample_surface
 
 
 @dataclass(frozen=True)

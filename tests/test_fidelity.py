@@ -8,10 +8,10 @@ import trimesh
 from junk import cloud_of, gallery
 
 import polysim
-from polysim.check import CheckConfig, check_asset, check_parts, load_against, time_scale
+from polysim.checks import CheckConfig, check_asset, check_parts, load_against, time_scale
 from polysim.checks.fidelity import FidelityThresholds, measure
 from polysim.cli import main
-from polysim.shapes import SOLIDS, get_solid
+from polysim.evaluation.shapes import SOLIDS, get_solid
 
 FLAT = CheckConfig(orientations=("flat",))
 
@@ -162,7 +162,7 @@ def test_check_against_exit_codes(tmp_path, capsys, monkeypatch):
     def crash(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr("polysim.check.check_asset", crash)
+    monkeypatch.setattr("polysim.checks.report.check_asset", crash)
     code, out = _cli(capsys, "check", good, "--against", scan)
     assert code == 70 and "internal error" in out.err and "boom" in out.err
     assert len(out.err.strip().splitlines()) == 1

@@ -28,11 +28,11 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from ..cloud import PointCloud
-from ..errors import PolysimError
-from ..polytope import Polytope
-from ..shapes import sample_triangles
-from ..volume import TargetVolume
+from polysim.errors import PolysimError
+from polysim.evaluation.shapes import sample_triangles
+from polysim.geometry.cloud import PointCloud
+from polysim.geometry.polytope import Polytope
+from polysim.stages.volume import TargetVolume
 
 #: Inside a closed surface its generalised winding number is 1, outside 0.
 WINDING_INSIDE = 0.5
@@ -203,19 +203,21 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def target_volume(cloud: PointCloud, config=None) -> tuple[TargetVolume, float]:
     """The input's own solid as ``polysim reconstruct`` builds it (planes, structuring, the whole
-    object's signed-distance volume; ``config``: a ``polysim.pipeline.Config``, default settings
-    when None), seeded with 0, and the fit band ε of its planes (input units). Raw noisy points with outliers make a poor volume: thin plates fall
-    between grid nodes and stray normals flip nodes, so the structured samples are used."""
-    from importlib import import_module
-
-    from ..pipeline import Config, object_target, projected_inliers
+    object's signed-distance volume; ``config``: a ``polysim.config.Config``, default settings
+    when None), seeded with 0, and the fit band ε of its planes (input units). Raw noisy points
+    with outliers make a poor volume: thin plates fall between grid nodes and stray normals flip
+    nodes, so the structured samples are used."""
+    from polysim.config import Config
+    from polysim.geometry.frames import projected_inliers
+    from polysim.solvers.problem import object_target
+    from polysim.stages.planes import extract_planes
+    from polysim.stages.structure import structure
 
     config = Config() if config is None else config
-    rng = np.random.default_rng(0)
-    planes = import_module("polysim.planes").extract_planes(cloud, config.stage("planes"), random_state=rng)
+    planes = extract_planes(cloud, config.planes, random_state=np.random.default_rng(0))
     if len(planes) == 0:
         raise PolysimError(f"{cloud.name}: no planes found, no target volume to compare with")
-    structured = import_module("polysim.structure").structure(cloud, planes, config.stage("structure"))
+    structured = structure(cloud, planes, config.structure)
     volume = object_target(structured, projected_inliers(cloud, planes), config.volume, cloud.diagonal)
     return volume, float(structured.epsilon)
 

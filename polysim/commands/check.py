@@ -9,7 +9,7 @@ import argparse
 from dataclasses import fields, replace
 from pathlib import Path
 
-from ..checks.fidelity import FidelityThresholds
+from polysim.checks.fidelity import FidelityThresholds
 
 #: Fidelity threshold flags: (flag, field of FidelityThresholds, what it is).
 THRESHOLD_FLAGS = (
@@ -68,7 +68,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from polysim.check import QUICK, CheckConfig, check_asset
+    from polysim.checks import QUICK, CheckConfig, check_asset
 
     config = replace(QUICK if args.quick else CheckConfig(), max_vertices=args.max_vertices,
                      max_faces=args.max_faces, density=args.density)
