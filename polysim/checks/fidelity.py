@@ -133,11 +133,6 @@ class Fidelity:
                 f"of diag, parts->input p95 {self.parts_to_input.p95:.2%}, coverage "
                 f"{self.coverage:.1%}, volume IoU {self.volume_iou:.3f}{mesh}")
 
-    def line(self) -> str:
-        """One line for a summary: the measures, then PASS or FAIL and every reason."""
-        verdict = "PASS" if self.passed else f"FAIL ({'; '.join(self.failures)})"
-        return f"{self.measures()}: {verdict}"
-
 
 def _concatenated(parts: Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
     merged = trimesh.util.concatenate(list(parts))
