@@ -166,3 +166,15 @@ def test_check_against_exit_codes(tmp_path, capsys, monkeypatch):
     code, out = _cli(capsys, "check", good, "--against", scan)
     assert code == 70 and "internal error" in out.err and "boom" in out.err
     assert len(out.err.strip().splitlines()) == 1
+
+
+def test_points_exactly_on_touching_parts_are_at_distance_zero():
+    """Noise-free samples lie on the parts' faces, inside one part by rounding and outside the other."""
+    from polysim.evaluation.shapes import sample_surface
+    from polysim.io import prepare_cloud
+
+    for name in ("two_boxes", "stairs"):
+        solid = get_solid(name)
+        cloud = prepare_cloud(sample_surface(solid, 5000, 0.0, 0.0, 3))
+        fid = measure([p.mesh() for p in solid.parts], cloud)
+        assert fid.input_to_parts.max < 1e-9 and fid.coverage == 1.0 and fid.passed, fid.failures

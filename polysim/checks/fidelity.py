@@ -49,7 +49,9 @@ class FidelityThresholds:
     the fit band ε the plane extraction measured (3σ of the points around their planes).
     noise_scale: (fit, mean, p95, empty) multiples of ε.
     min_coverage: share of input points that must be covered (outliers are the rest).
-    min_volume_iou: IoU of the union with the input's target volume.
+    min_volume_iou: IoU of the union with the input's target volume (judged when the input has no
+        mesh solid: for a mesh the solid itself is the truth, and the target built from its samples
+        loses thin walls, as a tray's).
     min_mesh_iou: IoU of the union with a mesh input's solid.
     surface_samples: samples on the union's surface for parts → input (count; seeded).
     min_solid_fraction: a mesh whose winding-number solid fills less than this share of its
@@ -147,6 +149,7 @@ def distance_to_union(parts: Sequence[trimesh.Trimesh], points: np.ndarray) -> n
     parts and their float64 originals differed by 20% on a real scan); this does not."""
     outside = np.full(len(points), np.inf)
     depth = np.zeros(len(points))
+    covered = np.zeros(len(points), dtype=bool)
     for part in parts:  # a loop over the (few) parts; each query is vectorised over the points
         sq, _, _ = igl.point_mesh_squared_distance(points, np.asarray(part.vertices, np.float64),
                                                    np.asarray(part.faces, np.int64))
@@ -154,7 +157,8 @@ def distance_to_union(parts: Sequence[trimesh.Trimesh], points: np.ndarray) -> n
         within = inside(part.vertices, part.faces, points)
         outside = np.where(within, outside, np.minimum(outside, dist))
         depth = np.where(within, np.maximum(depth, dist), depth)
-    return np.where(depth > 0, depth, outside)
+        covered |= within
+    return np.where(covered, depth, outside)
 
 
 def inside(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -283,7 +287,7 @@ def judge(f: Fidelity, t: FidelityThresholds) -> tuple[str, ...]:
     if f.coverage < t.min_coverage:
         fail.append(f"coverage {f.coverage:.1%} < {t.min_coverage:.0%}: {1 - f.coverage:.1%} of the input "
                     f"points are farther than {fit:.2%} of the diagonal from the parts' surface")
-    if f.volume_iou < t.min_volume_iou:
+    if f.mesh_iou is None and f.volume_iou < t.min_volume_iou:
         fail.append(f"volume IoU {f.volume_iou:.3f} with the input's solid < {t.min_volume_iou:g}: "
                     "the parts do not fill the object's volume")
     if f.mesh_iou is not None and f.mesh_iou < t.min_mesh_iou:
