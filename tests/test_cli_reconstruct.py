@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from polysim.cli import main
 from demo_scan import write_demo_scan
@@ -27,12 +28,13 @@ def run(*args, cwd=None):
                           cwd=cwd, env=env)
 
 
+@pytest.mark.slow
 def test_reconstruct_writes_json_preview_and_assets(tmp_path):
     out = tmp_path / "out"
     proc = run("reconstruct", demo_input(), "-o", out, "--seed", "3", "--formats", "mjcf,urdf")
     assert proc.returncode == 0, proc.stderr
     assert "2 convex part(s)" in proc.stdout and "time" in proc.stdout
-    assert "[planes]" in proc.stderr and "object [" in proc.stderr  # stage names and the EA bar
+    assert "[planes] done in" in proc.stderr and "\r" not in proc.stderr  # a pipe: one line per stage, no bar
     # the quality check: its table, then its verdict in the summary (it passes: exit code 0)
     assert "corner" in proc.stdout and re.search(r"^  check    (PASS|FAIL) .*2 part\(s\), 2 drop\(s\)", proc.stdout, re.M)
     doc = json.loads((out / "l_bracket_scan.polytopes.json").read_text())
@@ -77,7 +79,12 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
     monkeypatch.setattr(polysim.pipeline, "reconstruct", never)
     scan = tmp_path / "my scan ü.ply"
     scan.write_bytes(Path(demo_input()).read_bytes())
-    for existing in ("my_scan_u.polytopes.json", "my_scan_u.preview.png", "scene.xml", "assets/my_scan_u_part03.obj"):
+    for bad in (["--visual", str(tmp_path / "missing.obj")], ["--package", "Not A Package"]):
+        assert main(["reconstruct", str(demo_input()), "-o", str(tmp_path / "x"), "--quiet", *bad]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("polysim: error:") and ("missing.obj" in err or "package" in err)
+        assert not (tmp_path / "x").exists()
+    for existing in ("my_scan_u.polytopes.json", "my_scan_u.preview.png", "my_scan_u.scene.xml", "assets/my_scan_u_part03.obj"):
         out = tmp_path / existing.replace("/", "_")
         (out / existing).parent.mkdir(parents=True)
         (out / existing).write_text("theirs")
@@ -87,6 +94,7 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
         assert [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()] == [existing]
 
 
+@pytest.mark.slow
 def test_a_failing_quality_check_exits_3_and_says_so_in_the_last_line(tmp_path, capsys, monkeypatch):
     import dataclasses
 
@@ -108,6 +116,7 @@ def test_a_failing_quality_check_exits_3_and_says_so_in_the_last_line(tmp_path, 
     assert "  check    " not in out and "  fidelity input->parts" in out  # measured, not judged
 
 
+@pytest.mark.slow
 def test_config_file_and_clustering_flags(tmp_path):
     config = tmp_path / "c.toml"
     config.write_text("[evolve]\npopulation = 30\n")
@@ -122,6 +131,7 @@ def test_config_file_and_clustering_flags(tmp_path):
     assert proc.returncode == 2 and "populaton" in proc.stderr
 
 
+@pytest.mark.slow
 def test_demo_runs_without_arguments_and_says_where(tmp_path):
     proc = run("demo", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr

@@ -10,7 +10,8 @@ import pytest
 from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError
 from polysim.io import load
-from polysim.stages.planes import PlaneConfig, Planes, extract_planes, fit_plane, match_planes
+from polysim.evaluation.planes import match_planes
+from polysim.stages.planes import PlaneConfig, Planes, extract_planes, fit_plane
 from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 NOISE, OUTLIERS = 0.003, 0.01
@@ -37,6 +38,7 @@ SOLVED = ["box", "l_bracket", "t_shape", "u_channel", "stairs", "two_boxes", "he
           "tilted_l_bracket"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SOLVED)
 def test_solids_with_noise_and_outliers(name: str) -> None:
     cloud = sample_surface(get_solid(name), 20_000, NOISE, OUTLIERS, random_state=1)

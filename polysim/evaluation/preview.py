@@ -161,7 +161,7 @@ def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views, b
     return img
 
 
-def _render_child(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray | None:
+def render_in_child(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray | None:
     """:func:`_render_mujoco` in a child process with ``MUJOCO_GL=egl``; None when it fails."""
     with tempfile.TemporaryDirectory(prefix="polysim-preview-") as tmp:
         src, out = Path(tmp) / "scene.npz", Path(tmp) / "image.npy"
@@ -195,7 +195,7 @@ def render_image(points: np.ndarray, meshes: Sequence, size: int = 360, views=VI
             return _render_mujoco(pts, meshes, size, views, bins), "mujoco"
         except Exception:  # no EGL device or driver: never try a second context in this process
             _IN_PROCESS_FAILED.append(True)
-    image = _render_child(pts, meshes, size, views, bins)
+    image = render_in_child(pts, meshes, size, views, bins)
     if image is not None:
         return image, "mujoco-child"
     return _render_matplotlib(pts, meshes, size, views, bins), "matplotlib"

@@ -1,4 +1,4 @@
-"""Exact polytope solver (issue 9): plane arrangement + minimum set cover, no randomness.
+"""Exact polytope solver: plane arrangement + minimum set cover, no randomness.
 
 The evolutionary search (``polysim.solvers.ea``) is stochastic and can miss the smallest decomposition.
 This solver is deterministic: (1) an adaptive BSP of the problem box by the fitted planes, split only
@@ -7,7 +7,7 @@ a quadrature of the target volume (``labelling``); (3) maximal convex unions of 
 an intersection of signed planes (``candidates``); (4) a minimum-cardinality then minimum-overlap
 cover of the inside cells by them, an integer program solved by HiGHS (``selection``).
 
-Same signature and outputs as ``evolve.evolve_cluster``; ``rng`` is accepted for compatibility and
+:func:`solve` is the solver seam's signature (``polysim.solvers``); ``rng`` is accepted for it and
 not used, so the result is the same for any seed.
 """
 
