@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from polysim import io
+from polysim.checks.fidelity import Fidelity, measure
 from polysim.config import Config
 from polysim.errors import PolysimError
 from polysim.geometry.box import close_open_sides
@@ -27,12 +28,13 @@ from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
-from polysim.solvers.problem import PolytopeCandidate, build_problems
+from polysim.solvers.problem import PolytopeCandidate, build_problems, object_target
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.planes import extract_planes
 from polysim.stages.structure import structure
 from polysim.util.deadline import Deadline
+from polysim.stages.volume import TargetVolume
 from polysim.util.progress import Progress
 
 __all__ = ["Config", "Part", "Reconstruction", "load_input", "reconstruct"]
@@ -76,6 +78,10 @@ class Reconstruction:
         name: the input's name (file stem), used for output files.
         units: the input's units ("input" when unknown).
         diagonal: the input's bounding-box diagonal (the scale of every relative threshold).
+        volume: the whole object's target volume (the one the solver fits with the default
+            ``volume.source``; built from the same samples otherwise), which fidelity judges against.
+        fidelity: the parts measured against the cloud and that volume
+            (``polysim.checks.fidelity.Fidelity``), also written to the JSON.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
             (``polysim.io.downsample.downsample``'s info: ``downsampled``, ``input_points``,
             ``output_points``, ``cell``...).
@@ -92,6 +98,8 @@ class Reconstruction:
     units: str = "input"
     diagonal: float = 0.0
     info: dict = field(default_factory=dict, compare=False)
+    volume: TargetVolume | None = field(default=None, compare=False, repr=False)
+    fidelity: Fidelity | None = field(default=None, compare=False)
 
     def meshes(self) -> list:
         """One outward-wound convex ``trimesh.Trimesh`` per part."""
@@ -101,7 +109,8 @@ class Reconstruction:
         """The ``.polytopes.json`` text (``polysim.io.polytopes_json``). ``timings=False`` (default)
         writes an empty timings table so the file depends only on input, config and seed."""
         return polytopes_json.dumps(self.polytopes, self.units, self.timings if timings else {},
-                                    self.config.to_dict())
+                                    self.config.to_dict(),
+                                    self.fidelity.to_dict() if self.fidelity is not None else None)
 
     def write_json(self, path: str | os.PathLike, timings: bool = False) -> Path:
         """Write :meth:`to_json` atomically (temp file in the same folder, then rename)."""
@@ -187,8 +196,11 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("volume"):
         groups = [(c if clusters.method != "object" else -1, clusters.labels == c, clusters.plane_sets[c])
                   for c in range(clusters.count)]
+        extra = projected_inliers(cloud, planes)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
-                                  projected_inliers(cloud, planes))
+                                  extra)
+        target = (problems[0].volume if problems and config.volume.source == "object"
+                  else object_target(structured, extra, config.volume, diagonal))
     with progress.stage("polytopes"):
         deadline = Deadline(config.time_limit)
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
@@ -208,9 +220,11 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                 continue
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
+    with progress.stage("fidelity"):
+        fidelity = measure([p.mesh() for p in parts], cloud, target=(target, float(structured.epsilon)))
     return Reconstruction(
         polytopes=parts, planes=planes, clusters=clusters, structured=structured,
         timings=dict(progress.timings), config=config, cloud=cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal),
-        info={"time_limit_reached": deadline.hit, "downsample": sampled},
+        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
     )

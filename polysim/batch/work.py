@@ -26,17 +26,16 @@ def warm_up() -> None:
 
 def record_of(out, name: str, path: Path, key: str) -> dict:
     """The deterministic record of a finished item (no timings: it is stored in the cache).
-    ``fidelity_mean``/``_p95``: distance of the input points to the parts' surface, fraction of the
-    input's diagonal."""
-    from polysim.evaluation.metrics import distance_to_parts
-
+    ``fidelity``: the pipeline's verdict (``polysim.checks.fidelity``), ``fidelity_mean``/``_p95``
+    its input -> parts distances (fractions of the input's diagonal)."""
     scores = [p.score for p in out.result.polytopes]
-    fidelity = distance_to_parts(out.result.cloud.points, out.result.meshes(), out.result.diagonal)
+    fidelity = out.result.fidelity
     report = out.report
     return {
         "name": name, "input": str(path), "key": key, "parts": len(scores),
         "fit_min": round(min(scores), 6), "fit_mean": round(sum(scores) / len(scores), 6),
-        "fidelity_mean": round(fidelity["mean"], 6), "fidelity_p95": round(fidelity["p95"], 6),
+        "fidelity": fidelity.passed, "fidelity_mean": round(fidelity.input_to_parts.mean, 6),
+        "fidelity_p95": round(fidelity.input_to_parts.p95, 6), "fidelity_failures": list(fidelity.failures),
         "check": None if report is None else ("PASS" if report.passed else "FAIL"), "error": None,
     }
 
@@ -73,7 +72,8 @@ def run_item(path: Path, name: str, options, outdir: Path, key: str) -> dict:
 def failure(name: str, path: Path, key: str | None, kind: str, message: str, seconds: float = 0.0) -> dict:
     """The record of an item that produced nothing."""
     return {"name": name, "input": str(path), "key": key, "parts": None, "fit_min": None, "fit_mean": None,
-            "fidelity_mean": None, "fidelity_p95": None, "check": None, "error": message, "kind": kind, "seconds": seconds}
+            "fidelity": None, "fidelity_mean": None, "fidelity_p95": None, "fidelity_failures": None, "check": None,
+            "error": message, "kind": kind, "seconds": seconds}
 
 
 def set_memory_cap(megabytes: float | None) -> None:

@@ -11,6 +11,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from polysim.checks.config import FLOAT32, FLOAT64
 from polysim.errors import PolysimError
 from polysim.geometry.mass import union_mass_properties
 
@@ -28,6 +29,7 @@ class Geom:
     faces: np.ndarray | None = None
     mesh_id: int = -1
     friction: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.005, 0.0001]))
+    precision: float = FLOAT64  # unit roundoff of the stored vertex coordinates
 
     def surface(self) -> trimesh.Trimesh:
         """A mesh of the geom's surface in the asset frame (primitives tessellated)."""
@@ -76,14 +78,15 @@ class Asset:
         return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
 
 
-def asset_from_parts(parts: Sequence[trimesh.Trimesh], name: str = "parts", density: float = 1000.0) -> Asset:
-    """Parts as mesh geoms with the union's mass properties (overlaps counted once)."""
-
+def asset_from_parts(parts: Sequence[trimesh.Trimesh], name: str = "parts", density: float = 1000.0,
+                     precision: float = FLOAT64) -> Asset:
+    """Parts as mesh geoms with the union's mass properties (overlaps counted once); ``precision``:
+    the unit roundoff their coordinates were stored with."""
     if len(parts) == 0:
         raise PolysimError(f"{name}: no parts to check")
     geoms = tuple(
         Geom(p.metadata.get("name", f"part{i:02d}"), "mesh", np.zeros(3), np.array([1.0, 0, 0, 0]),
-             np.zeros(3), np.asarray(p.vertices, float), np.asarray(p.faces, np.int64), i)
+             np.zeros(3), np.asarray(p.vertices, float), np.asarray(p.faces, np.int64), i, precision=precision)
         for i, p in enumerate(parts))
     try:
         props = union_mass_properties(parts, density=density)
@@ -138,7 +141,7 @@ def asset_from_mujoco(path: Path) -> Asset:
             verts = model.mesh_vert[v0:v0 + nv].astype(np.float64) @ rot.T + pos
             geoms.append(Geom(name, kind, pos, quat, model.geom_size[g].copy(),
                               verts, model.mesh_face[f0:f0 + nf].astype(np.int64), int(m),
-                              model.geom_friction[g].copy()))
+                              model.geom_friction[g].copy(), FLOAT32))  # MuJoCo stores float32
         else:
             geoms.append(Geom(name, kind, pos, quat, model.geom_size[g].copy(), friction=model.geom_friction[g].copy()))
     for m, names in users.items():
@@ -170,4 +173,6 @@ def load_asset(path, density: float = 1000.0) -> Asset:
         raise PolysimError(f"{path}: no such file or folder")
     if path.is_file() and path.suffix.lower() in (".xml", ".urdf", ".mjcf"):
         return asset_from_mujoco(path)
-    return asset_from_parts(read_parts(path), path.name.split(".")[0] or "parts", density)
+    exact = path.is_file() and path.name.lower().endswith(".json")
+    return asset_from_parts(read_parts(path), path.name.split(".")[0] or "parts", density,
+                            FLOAT64 if exact else FLOAT32)

@@ -10,7 +10,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
-from polysim.checks.config import CheckConfig
+from polysim.checks.config import FLOAT64, CheckConfig
 from polysim.geometry.polytope import Polytope
 
 
@@ -26,6 +26,7 @@ class PartReport:
     outward: bool
     volume: float
     convexity_error: float  # largest distance of a vertex outside a face plane / part diagonal
+    convexity_tolerance: float  # the most the stored precision allows at that face / part diagonal
     duplicate_vertices: int
     non_extreme_vertices: int  # collinear, coplanar or interior: not vertices of the hull
     min_face_area: float  # smallest triangle area / part diagonal²
@@ -53,13 +54,28 @@ def _mujoco_hull_vertices(vertices: np.ndarray, faces: np.ndarray) -> tuple[int,
     return int(model.mesh_graph[model.mesh_graphadr[0]]), ""
 
 
-def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckConfig()) -> PartReport:
-    """Convexity, closure, winding, degeneracy, budget and thinness of one collision mesh."""
+def convexity_tolerance(tri: np.ndarray, precision: float, diag: float) -> np.ndarray:
+    """(F,) how far rounding every coordinate to unit roundoff ``precision`` can put a vertex of a
+    convex part outside the plane of each triangle ``tri`` (F, 3, 3): each vertex moves by up to
+    δ = √3·precision·M (M: the largest coordinate magnitude, at least the part's diagonal), and the
+    triangle's plane tilts by up to 2δ/h (h: its smallest altitude) over the part's extent."""
+    magnitude = max(float(np.abs(tri).max()), diag)
+    delta = np.sqrt(3.0) * precision * magnitude
+    edges = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    altitude = area2 / np.maximum(edges.max(axis=1), 1e-300)
+    return delta * (2.0 + 2.0 * diag / np.maximum(altitude, 1e-300))
+
+
+def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckConfig(),
+                precision: float = FLOAT64) -> PartReport:
+    """Convexity (at the stored ``precision``), closure, winding, degeneracy, budget and thinness
+    of one collision mesh."""
     verts = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
     diag = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0))) if len(verts) else 0.0
     if len(verts) < 4 or len(faces) < 4 or diag <= 0:
-        return PartReport(name, len(verts), len(faces), len(faces), False, False, 0.0, np.inf, 0,
+        return PartReport(name, len(verts), len(faces), len(faces), False, False, 0.0, np.inf, 0.0, 0,
                           0, 0.0, 0.0, -1, ("fewer than 4 vertices/faces: not a solid",))
     raw = trimesh.Trimesh(verts, faces, process=False)
     volume = float(raw.volume)
@@ -73,7 +89,11 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     normals = cross[good] / area2[good, None] * (1.0 if volume >= 0 else -1.0)
     offsets = np.einsum("ij,ij->i", normals, tri[good, 0])
     outside = verts @ normals.T - offsets[None, :]  # (V, F): > 0 means outside that face plane
+    allowed = np.maximum(convexity_tolerance(tri[good], precision, diag), config.convex_tol * diag)
+    worst = int(np.argmax((outside / allowed[None, :]).max(axis=0))) if len(allowed) else 0
     convexity_error = float(max(outside.max(), 0.0) / diag)
+    convex_tolerance = float(allowed[worst] / diag) if len(allowed) else 0.0
+    convex = bool(np.all(outside <= allowed[None, :]))
     pairs = cKDTree(verts).query_pairs(config.duplicate_tol * diag)
     duplicates = len({j for _, j in pairs})
     try:
@@ -83,7 +103,7 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     non_extreme = max(len(verts) - duplicates - len(extreme), 0)
     n_polygons = len(raw.facets) + len(faces) - sum(len(f) for f in raw.facets)
     diameter = float(pdist(extreme).max())  # the farthest pair is a pair of hull vertices
-    thinness = Polytope(np.c_[normals, offsets]).inradius / diameter if convexity_error <= config.convex_tol else 0.0
+    thinness = Polytope(np.c_[normals, offsets]).inradius / diameter if convex else 0.0
     mj_hull, mj_error = _mujoco_hull_vertices(verts, faces)
 
     fail = []
@@ -91,20 +111,21 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
         fail.append("not closed (open or inconsistently wound surface)")
     elif not outward:
         fail.append("faces wound inward (negative volume)")
-    if convexity_error > config.convex_tol:
-        fail.append(f"not convex: a vertex lies {convexity_error:.2g} x diagonal outside a face plane")
+    if not convex:
+        fail.append(f"not convex: a vertex lies {convexity_error:.2g} x diagonal outside a face plane "
+                    f"(its stored precision allows {convex_tolerance:.2g})")
     if duplicates:
         fail.append(f"{duplicates} duplicate vertices")
     if non_extreme:
         fail.append(f"{non_extreme} collinear/coplanar/interior vertices (not hull vertices)")
     if min_area <= max(mujoco.mjMINVAL, config.min_face_area * diag**2):
         fail.append(f"degenerate face: area {min_area:.2g} below MuJoCo's threshold")
-    if len(verts) > config.max_vertices:
+    if config.max_vertices is not None and len(verts) > config.max_vertices:
         fail.append(f"{len(verts)} vertices over the budget of {config.max_vertices}")
-    if n_polygons > config.max_faces:
+    if config.max_faces is not None and n_polygons > config.max_faces:
         fail.append(f"{n_polygons} faces over the budget of {config.max_faces}")
     warn = []
-    if convexity_error <= config.convex_tol:
+    if convex:
         if thinness < config.min_thinness:
             fail.append(f"sliver: in-sphere radius / extent = {thinness:.2g} < {config.min_thinness:g}")
         elif thinness < config.warn_thinness:
@@ -115,5 +136,5 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     elif mj_hull != len(verts) - duplicates:
         fail.append(f"MuJoCo re-hulls it: its hull has {mj_hull} vertices, the mesh {len(verts)}")
     return PartReport(name, len(verts), n_polygons, len(faces), closed, outward, volume,
-                      convexity_error, duplicates, non_extreme, min_area / diag**2, thinness,
+                      convexity_error, convex_tolerance, duplicates, non_extreme, min_area / diag**2, thinness,
                       mj_hull, tuple(fail), tuple(warn))

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from polysim.checks.assets import Asset
-from polysim.checks.config import CheckConfig, ORIENTATIONS
+from polysim.checks.config import GRAVITY, ORIENTATIONS, CheckConfig
 from polysim.errors import PolysimError
 from polysim.util.text import fmt_floats as _fmt
 
@@ -91,8 +91,15 @@ def drop_scene(asset: Asset, rot: np.ndarray, config: CheckConfig) -> mujoco.MjM
     return mujoco.MjModel.from_xml_string(xml)
 
 
+def time_scale(diagonal: float, config: CheckConfig) -> float:
+    """The object's time scale T = √(diagonal/g) in seconds, at least ``config.min_time_scale``."""
+    return max(float(np.sqrt(diagonal / GRAVITY)), config.min_time_scale)
+
+
 def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConfig = CheckConfig()) -> DropReport:
-    """Release the asset and judge the landing and the rest (see ``CheckConfig``)."""
+    """Release the asset and judge the landing and the rest (see ``CheckConfig``). The simulation
+    stops once the body has rested for a whole window: moving less than ``settle_motion`` and its
+    energy no longer falling; it fails when that has not happened within ``max_scales`` time scales."""
     diag = asset.diagonal
     try:
         model = drop_scene(asset, rot, config)
@@ -104,37 +111,48 @@ def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConf
     mujoco.mj_forward(model, data)
     body = model.body("object").id
     mass = float(model.body_mass[body])
-    steps = int(round(config.duration / model.opt.timestep))
+    dt = model.opt.timestep
+    scale = time_scale(diag, config)
+    steps = int(np.ceil(config.max_scales * scale / dt))
+    window = max(2, int(round(config.rest_scales * scale / dt)))
+    calm_motion = config.settle_motion * diag
+    calm_energy = config.settle_energy * mass * GRAVITY * diag
     frame = np.zeros((steps, 3))
-    speed = np.zeros(steps)
+    marks = np.zeros((steps, 9))  # the frame origin and two points on the body's axes
     penetration = np.zeros(steps)
     energy = np.zeros(steps)
     e0 = float(data.energy.sum())
     nonfinite = False
+    touched = -1  # first step with a contact
+    rested = -1  # last step of the first calm window
     for k in range(steps):  # a loop over time steps (the simulation itself), not over points
         mujoco.mj_step(model, data)
         if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
             nonfinite = True
-            frame, speed, penetration, energy = frame[:k], speed[:k], penetration[:k], energy[:k]
+            frame, marks, penetration, energy = frame[:k], marks[:k], penetration[:k], energy[:k]
             break
         frame[k] = data.xpos[body]
-        speed[k] = np.linalg.norm(data.qvel[:3]) + np.linalg.norm(data.qvel[3:6]) * diag / 2
+        axes = data.xmat[body].reshape(3, 3)[:, :2].T * (diag / 2)
+        marks[k] = np.r_[frame[k], frame[k] + axes[0], frame[k] + axes[1]]
         if data.ncon:
             penetration[k] = max(0.0, -float(data.contact.dist[:data.ncon].min()))
+            touched = k if touched < 0 else touched
         energy[k] = data.energy.sum()
+        if touched >= 0 and k - touched >= window and k % 16 == 0:
+            lo = k - window + 1
+            if np.ptp(marks[lo:k + 1], axis=0).max() < calm_motion and energy[lo] - energy[k] < calm_energy:
+                rested = k
+                break
+    last = rested if rested >= 0 else len(frame) - 1
+    frame, penetration, energy = (a[:last + 1] for a in (frame, penetration, energy))
     warnings = {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number}
-    dt = model.opt.timestep
-    window = max(1, int(round(config.rest_window / dt)))
-    moving = np.flatnonzero(speed >= config.settle_speed * diag)
-    settle = (moving[-1] + 1) * dt if len(moving) else 0.0
-    if nonfinite or (len(moving) and moving[-1] >= len(speed) - 1):
-        settle = np.inf
+    settle = (rested - window + 1) * dt if rested >= 0 and not nonfinite else np.inf
     rest = frame[-window:] if len(frame) else np.full((1, 3), np.nan)
     drift = float(np.linalg.norm(rest[-1] - rest[0]) / diag)
     jitter = float(rest.std(axis=0).max() / diag)
     peak = float(penetration.max() / diag) if len(penetration) else np.inf
     rest_pen = float(penetration[-window:].mean() / diag) if len(penetration) else np.inf
-    gain = float((energy.max() - e0) / (mass * 9.81 * diag)) if len(energy) else np.inf
+    gain = float((energy.max() - e0) / (mass * GRAVITY * diag)) if len(energy) else np.inf
     quat = tuple(float(v) for v in data.xquat[body])
 
     fail = []
@@ -142,18 +160,19 @@ def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConf
         fail.append("simulation blew up (NaN/inf state)")
     if warnings:
         fail.append("MuJoCo warnings: " + ", ".join(f"{k} x{v}" for k, v in warnings.items()))
-    if settle > config.duration - config.rest_window:
-        fail.append(f"does not settle within {config.duration - config.rest_window:g} s")
+    if rested < 0 and not nonfinite:
+        fail.append(f"does not come to rest within {config.max_scales:g} time scales "
+                    f"({config.max_scales * scale:.3g} s; T = sqrt(diagonal/g) = {scale:.3g} s)")
     if peak > config.max_peak_penetration:
         fail.append(f"peak penetration {peak:.2g} x diagonal > {config.max_peak_penetration:g}")
     if rest_pen > config.max_rest_penetration:
         fail.append(f"resting penetration {rest_pen:.2g} x diagonal > {config.max_rest_penetration:g}")
     if drift > config.max_drift:
-        fail.append(f"drifts {drift:.2g} x diagonal in the last {config.rest_window:g} s")
+        fail.append(f"drifts {drift:.2g} x diagonal while at rest")
     if jitter > config.max_jitter:
         fail.append(f"jitters {jitter:.2g} x diagonal at rest")
     if gain > config.max_energy_gain:
         fail.append(f"gains energy ({gain:.2g} x m·g·diagonal)")
     return DropReport(orientation, float(settle), peak, rest_pen, drift, jitter, gain, nonfinite,
-                      warnings, float(data.xpos[body][2] / diag), float(data.xipos[body][2]), tuple(float(v) for v in data.xpos[body]),
-                      quat, tuple(fail))
+                      warnings, float(data.xpos[body][2] / diag), float(data.xipos[body][2]),
+                      tuple(float(v) for v in data.xpos[body]), quat, tuple(fail))

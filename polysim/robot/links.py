@@ -20,11 +20,6 @@ import trimesh
 from polysim.errors import PolysimError
 from polysim.util.progress import Progress
 
-#: A link's parts pass when the mean input -> parts distance is at most this fraction of the mesh's
-#: diagonal (the stand-in measure when ``Reconstruction`` carries no fidelity of its own).
-MAX_MEAN_DISTANCE = 0.01
-
-
 @dataclass(frozen=True)
 class MeshKey:
     """One mesh as a model names it: the resolved file and its per-axis scale."""
@@ -60,7 +55,7 @@ class MeshParts:
     name: str
     parts: list[trimesh.Trimesh]
     seconds: float
-    fidelity: dict = field(default_factory=dict)
+    fidelity: dict = field(default_factory=dict)  # see LinkDecomposer._reconstruct
     error: str | None = None
     uses: int = 0
 
@@ -80,17 +75,6 @@ def read_mesh(key: MeshKey) -> trimesh.Trimesh:
     if np.prod(key.scale) < 0:  # a mirroring scale turns the faces inside out
         faces = faces[:, ::-1]
     return trimesh.Trimesh(vertices, faces, process=False)
-
-
-def mesh_fidelity(parts: list[trimesh.Trimesh], mesh: trimesh.Trimesh, seed: int = 0) -> dict:
-    """Distances of the mesh's surface to the parts' union, as fractions of the mesh diagonal:
-    ``mean``/``p95``, and ``passed`` (mean within :data:`MAX_MEAN_DISTANCE`)."""
-    from polysim.evaluation.metrics import distance_to_parts
-    from polysim.evaluation.shapes import sample_triangles
-
-    points, _ = sample_triangles(mesh.vertices, mesh.faces, 5000, np.random.default_rng(seed))
-    result = distance_to_parts(points, parts, float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))))
-    return {**result, "passed": bool(result["mean"] <= MAX_MEAN_DISTANCE)}
 
 
 class LinkDecomposer:
@@ -123,9 +107,7 @@ class LinkDecomposer:
         name = self._name(key)
         t0 = time.perf_counter()
         try:
-            mesh = read_mesh(key)
-            parts = self._reconstruct(mesh, name)
-            fidelity = mesh_fidelity(parts, mesh, self.budget.seed)
+            parts, fidelity = self._reconstruct(read_mesh(key), name)
             result = MeshParts(key, name, parts, time.perf_counter() - t0, fidelity)
         except PolysimError as exc:
             result = MeshParts(key, name, [], time.perf_counter() - t0, error=str(exc))
@@ -135,7 +117,9 @@ class LinkDecomposer:
                               + (f" ({result.error})" if result.error else ""))
         return result
 
-    def _reconstruct(self, mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
+    def _reconstruct(self, mesh: trimesh.Trimesh, name: str) -> tuple[list[trimesh.Trimesh], dict]:
+        """The mesh's convex hull parts and the pipeline's fidelity of them against the mesh's
+        samples (``polysim.checks.fidelity``: ``mean``/``p95`` input -> parts, ``passed``, ``failures``)."""
         from exporters.hulls import prepare_parts
         from polysim import io
         from polysim.commands.reconstruct import ReconstructOptions, build_config
@@ -150,7 +134,10 @@ class LinkDecomposer:
             io.save_ply(path, mesh.vertices, faces=mesh.faces)
             cloud = io.load(path, n_samples=budget.samples, random_state=budget.seed, config=config.normals)
         result = reconstruct(cloud, config, seed=budget.seed)
-        return prepare_parts(result.meshes(), hull=True)
+        fid = result.fidelity
+        return prepare_parts(result.meshes(), hull=True), {
+            "mean": fid.input_to_parts.mean, "p95": fid.input_to_parts.p95, "passed": fid.passed,
+            "failures": list(fid.failures)}
 
 
 def relative_path(target: Path, start: Path) -> str:

@@ -62,6 +62,8 @@ class LinkRow:
         self.fidelity_mean = mean if self.fidelity_mean is None else max(self.fidelity_mean, mean)
         self.fidelity_p95 = p95 if self.fidelity_p95 is None else max(self.fidelity_p95, p95)
         self.passed = mesh.fidelity["passed"] if self.passed is None else (self.passed and mesh.fidelity["passed"])
+        if mesh.fidelity["failures"] and not reused:
+            self.note = (self.note + "; " if self.note else "") + "; ".join(mesh.fidelity["failures"])
 
 
 def write_part_meshes(mesh: MeshParts, outdir: Path) -> list[str]:
@@ -78,8 +80,9 @@ def write_part_meshes(mesh: MeshParts, outdir: Path) -> list[str]:
 
 
 def table(rows: Sequence[LinkRow], budget) -> str:
-    """The per-link table as Markdown (fidelity: mean / p95 distance of the link mesh to its parts,
-    % of the mesh diagonal)."""
+    """The per-link table as Markdown (fidelity: ``polysim.checks.fidelity`` of the parts against the
+    link mesh's samples; mean / p95 input -> parts distance in % of the mesh diagonal, its verdict,
+    and what failed in the note)."""
     lines = [f"budget per mesh: {budget.samples} samples, time limit "
              f"{'none' if budget.time_limit is None else f'{budget.time_limit:g} s'}, seed {budget.seed}", "",
              "| link | meshes | parts | fidelity mean % | p95 % | pass | time s | note |",
