@@ -47,6 +47,7 @@ class LinkRow:
     fidelity_p95: float | None = None
     passed: bool | None = None
     note: str = ""
+    failures: list[str] = field(default_factory=list)  # the fidelity check's, in full
 
     def add(self, mesh: MeshParts, reused: bool) -> None:
         self.meshes.append(mesh.name)
@@ -62,8 +63,11 @@ class LinkRow:
         self.fidelity_mean = mean if self.fidelity_mean is None else max(self.fidelity_mean, mean)
         self.fidelity_p95 = p95 if self.fidelity_p95 is None else max(self.fidelity_p95, p95)
         self.passed = mesh.fidelity["passed"] if self.passed is None else (self.passed and mesh.fidelity["passed"])
-        if mesh.fidelity["failures"] and not reused:
-            self.note = (self.note + "; " if self.note else "") + "; ".join(mesh.fidelity["failures"])
+        if mesh.fidelity["failures"]:
+            self.failures += mesh.fidelity["failures"]
+            first = mesh.fidelity["failures"][0].split(":")[0]
+            self.note = (self.note + "; " if self.note else "") + \
+                f"fidelity: {len(mesh.fidelity['failures'])} failure(s), first: {first}"
 
 
 def write_part_meshes(mesh: MeshParts, outdir: Path) -> list[str]:
