@@ -37,6 +37,7 @@ _STAGE_CONFIGS = {
     "structure": ("polysim.structure", "StructureConfig"),
     "clustering": ("polysim.clustering", "ClusterConfig"),
     "exact": ("polysim.exact", "ExactConfig"),
+    "mesh": ("polysim.stages.mesh_decompose", "DecomposeConfig"),
 }
 _OWN_CONFIGS = {"volume": VolumeConfig, "evolve": EvolveConfig, "filter": FilterConfig}
 
@@ -55,6 +56,8 @@ class Config:
 
     Attributes:
         planes, structure, clustering, exact: the configs of those stages' modules.
+        mesh: the mesh decomposition's config (``DecomposeConfig``: tolerance and hull budgets);
+            mesh files are decomposed as solids (``polysim.mesh_reconstruct``), clouds never read it.
         volume, evolve, filter: :class:`VolumeConfig`, :class:`EvolveConfig`, :class:`FilterConfig`.
         solver: "ea" (the paper's evolutionary algorithm) or "exact" (``polysim.exact``). The
             active solver's ``scope`` decides what it is given (see :func:`object_scope`): the whole
@@ -84,6 +87,7 @@ class Config:
     solver: str = "ea"
     evolve: EvolveConfig = field(default_factory=EvolveConfig)
     exact: Any = None
+    mesh: Any = None
     filter: FilterConfig = field(default_factory=FilterConfig)
     margin: float = 0.05
     time_limit: float | None = None
@@ -419,7 +423,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
 
     Args:
         cloud_or_path: a PointCloud (outward normals, or none to estimate) or a file path
-            (point cloud or mesh; meshes are sampled).
+            (point cloud or mesh; a mesh is decomposed as the solid it bounds, ``config.mesh``).
         config: stage settings; defaults everywhere when None.
         seed: seeds the one Generator every random step draws from (same seed -> same result).
             Ignored with ``solver="exact"``: that path promises the same parts for any seed, so its
@@ -431,6 +435,8 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     """
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
+    if isinstance(cloud_or_path, (str, os.PathLike)) and import_module("polysim.io.mesh_solid").is_mesh_file(cloud_or_path):
+        return import_module("polysim.mesh_reconstruct").reconstruct_mesh(cloud_or_path, config, progress)
     rng = np.random.default_rng(0 if config.solver == "exact" else seed)
     with progress.stage("load"):
         cloud = load_input(cloud_or_path)

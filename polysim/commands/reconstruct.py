@@ -39,6 +39,11 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="wall-clock budget of the polytope search; when it runs out the best result so "
                    "far is used, with a warning (a limited run depends on the machine's speed)")
+    p.add_argument("--tolerance", type=float, metavar="FRACTION",
+                   help="meshes: how far a part may stray from the mesh's solid, fraction of the diagonal "
+                   "(smaller: more parts, closer fit; default from the mesh config)")
+    p.add_argument("--max-hull-vertices", type=int, metavar="N", help="meshes: vertices per part at most (default 64)")
+    p.add_argument("--max-parts", type=int, metavar="N", help="meshes: parts at most (default unlimited)")
     p.add_argument("--formats", default=DEFAULT_FORMATS,
                    help=f"comma list of mjcf,urdf,gltf, or 'none' (default {DEFAULT_FORMATS})")
     p.add_argument("--no-preview", action="store_true", help="do not render the preview PNG")
@@ -68,6 +73,10 @@ def build_config(args: argparse.Namespace):
     if args.clustering:  # per-cluster solves, whichever solver
         config = config.with_stage("clustering", method=args.clustering)
         config = config.with_stage("evolve", scope="cluster").with_stage("exact", scope="cluster")
+    mesh = {key: getattr(args, key) for key in ("tolerance", "max_hull_vertices", "max_parts")
+            if getattr(args, key, None) is not None}
+    if mesh:
+        config = config.with_stage("mesh", **mesh)
     if getattr(args, "time_limit", None) is not None:
         config = dataclasses.replace(config, time_limit=args.time_limit)
     return config
@@ -158,6 +167,16 @@ def summary(result, input_path, check=None) -> str:
     if sampled.get("downsampled"):
         lines.append(f"  input    downsampled {sampled['input_points']} -> {sampled['output_points']} points "
                      f"(max_points {result.config.max_points})")
+    mesh = result.info.get("mesh")
+    if mesh:
+        cfg = result.config.stage("mesh")
+        lines[0] = (f"{input_path}: {len(result.polytopes)} convex part(s) of the mesh's solid (winding number; "
+                    f"{'watertight' if mesh['watertight'] else 'not watertight'}, {mesh['faces_used']} faces); "
+                    f"fit min {min(scores):.3f} mean {sum(scores) / len(scores):.3f}")
+        lines.append(f"  mesh     tolerance {cfg.tolerance:g}, largest part error {mesh['error']:.4f} of the diagonal; "
+                     f"bound by {', '.join(mesh['bound'])}"
+                     + (f" ({mesh['budget_bound_hulls']} hull(s) at {cfg.max_hull_vertices} vertices, costing up to "
+                        f"{mesh['budget_cost']:.4f} of the diagonal)" if mesh["budget_bound_hulls"] else ""))
     if result.info.get("time_limit_reached"):
         lines.append(f"  warning  time limit reached ({result.config.time_limit:g} s): best result so far")
     if check is not None:

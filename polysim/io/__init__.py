@@ -83,16 +83,7 @@ def load(
     path = Path(path)
     if normals not in NORMAL_MODES:
         raise PolysimError(f"{path}: unknown normals mode {normals!r}; valid: {', '.join(NORMAL_MODES)}")
-    if not path.exists():
-        raise fail(path, "no such file")
-    if path.is_dir():
-        raise fail(path, "is a directory, not a file")
-    reader = READERS.get(path.suffix.lower())
-    if reader is None:
-        raise fail(path, f"unknown file extension {path.suffix!r}; supported: {', '.join(sorted(READERS))}")
-    if path.stat().st_size == 0:
-        raise fail(path, "the file is empty")
-    raw = _read(path, reader)
+    raw = read_raw(path)
     meta = dict(raw.meta)
     mode = normals
     if isinstance(raw, RawMesh):
@@ -150,9 +141,8 @@ def _read(path: Path, reader) -> RawCloud | RawMesh:
         raise fail(path, f"cannot parse the file ({type(exc).__name__}: {exc})") from None
 
 
-def _sample(path: Path, mesh: RawMesh, n_samples: int, random_state, meta: dict) -> RawCloud:
-    if not isinstance(n_samples, (int, np.integer)) or n_samples < MIN_POINTS:
-        raise fail(path, f"n_samples must be an integer >= {MIN_POINTS}, got {n_samples!r}")
+def check_mesh(path: Path | str, mesh: RawMesh) -> None:
+    """Refuse a mesh without faces, with out-of-range indices or non-finite/huge used vertices."""
     vertices, faces = mesh.vertices, mesh.faces
     if len(faces) == 0:
         raise fail(path, "the mesh has no faces")
@@ -163,7 +153,28 @@ def _sample(path: Path, mesh: RawMesh, n_samples: int, random_state, meta: dict)
         raise fail(path, "the mesh has vertices with NaN or infinite coordinates")
     if np.max(np.abs(used)) > MAX_MESH_COORDINATE:
         raise fail(path, f"mesh coordinates beyond ±{MAX_MESH_COORDINATE:g} (areas would overflow)")
-    faces = orient_components(vertices, faces)
+
+
+def read_raw(path: str | Path) -> RawCloud | RawMesh:
+    """The file's raw content as its reader returns it (same checks and errors as ``load``)."""
+    path = Path(path)
+    if not path.exists():
+        raise fail(path, "no such file")
+    if path.is_dir():
+        raise fail(path, "is a directory, not a file")
+    reader = READERS.get(path.suffix.lower())
+    if reader is None:
+        raise fail(path, f"unknown file extension {path.suffix!r}; supported: {', '.join(sorted(READERS))}")
+    if path.stat().st_size == 0:
+        raise fail(path, "the file is empty")
+    return _read(path, reader)
+
+
+def _sample(path: Path, mesh: RawMesh, n_samples: int, random_state, meta: dict) -> RawCloud:
+    if not isinstance(n_samples, (int, np.integer)) or n_samples < MIN_POINTS:
+        raise fail(path, f"n_samples must be an integer >= {MIN_POINTS}, got {n_samples!r}")
+    check_mesh(path, mesh)
+    vertices, faces = mesh.vertices, orient_components(mesh.vertices, mesh.faces)
     rng = np.random.default_rng(random_state)
     points, normals, face = sample_mesh(vertices, faces, int(n_samples), rng, name=str(path))
     buried = buried_mask(vertices, faces, points, normals)

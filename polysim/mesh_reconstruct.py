@@ -1,0 +1,57 @@
+"""A mesh file reconstructed as a solid: winding-number solid -> convex decomposition -> parts.
+
+``polysim.pipeline.reconstruct`` sends mesh files here instead of sampling them into a cloud: the
+mesh already says what is inside, so the parts are fitted to that solid within ``config.mesh``'s
+tolerance and budgets (``polysim.stages.mesh_decompose``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .cloud import PointCloud
+from .errors import PolysimError
+from .io.mesh_solid import MeshSolid, load_mesh_solid
+from .progress import Progress
+from .stages.mesh_decompose import Hull, decompose
+
+
+def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
+    """Fraction of the grid cells inside ``hull`` that are inside the solid (1 when none are)."""
+    lo = np.clip(np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing).astype(int), 0, None)
+    hi = np.minimum(np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing).astype(int),
+                    np.array(solid.inside.shape) - 1)
+    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
+    cen = solid.cell_centres(idx)
+    inside = (cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0
+    if not inside.any():
+        return 1.0
+    return float(solid.inside[tuple(idx[inside].T)].mean())
+
+
+def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
+    """The :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its Config)."""
+    from .clustering import Clusters
+    from .pipeline import Part, Reconstruction
+    from .planes import Planes
+
+    settings = config.stage("mesh")
+    with progress.stage("load"):
+        solid = load_mesh_solid(path)
+    with progress.stage("decompose"):
+        result = decompose(solid, settings)
+    if not result.hulls:
+        raise PolysimError(f"{path}: no convex part fits the mesh")
+    parts = [Part(planes=h.planes, vertices=h.vertices, faces=h.faces, score=inside_fraction(solid, h), cluster=i)
+             for i, h in enumerate(result.hulls)]
+    cloud = PointCloud(solid.surface, solid.surface_normals, name=solid.name, meta={"source": "mesh"})
+    planes = Planes(np.asarray(solid.planes), np.full(len(solid.surface), -1, dtype=np.int64))
+    clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
+    scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}
+    return Reconstruction(
+        polytopes=parts, planes=planes, clusters=clusters, structured=None, timings=dict(progress.timings),
+        config=config, cloud=cloud, name=solid.name, units="input", diagonal=float(solid.diagonal),
+        info={"time_limit_reached": False, "downsample": {"downsampled": False}, "mesh": {**scalars, **result.info}},
+    )

@@ -1,0 +1,1 @@
+"""The reconstruction stages (``polysim.pipeline`` wires them)."""

@@ -1,0 +1,356 @@
+"""A mesh's solid split into convex parts that each agree with it within a tolerance.
+
+Approximate convex decomposition on the winding-number solid (``polysim.io.mesh_solid``): the
+piece whose hull disagrees most with the solid is cut by a plane, repeatedly, until every piece's
+hull is within ``tolerance`` of the solid (or ``max_parts`` is reached). Cut candidates are the
+mesh's own coplanar face groups (so flat-faced meshes split exactly along their faces) and
+axis-aligned planes through the piece; the cut that minimises the two hulls' total volume wins.
+Each part is the convex hull of its piece's surface points and its cut sections, reduced to at most
+``max_hull_vertices`` vertices by greedy farthest-point selection (each added vertex is the one
+farthest outside the hull so far), so a budget yields the best-fitting hull of that size rather
+than a truncation; its planes are the hull's facets. Finally neighbouring parts whose joint hull
+is still within the tolerance are merged.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from ..errors import PolysimError
+from ..io.mesh_solid import MeshSolid
+from ..polytope import merge_planes
+
+#: Surface points this close to a cut plane (fraction of the diagonal) go to their solid's side.
+ON_PLANE = 1e-6
+#: Physics engines' limit on triangles per convex hull (PhysX); 2·V − 4 triangles for V vertices.
+MAX_HULL_FACES = 255
+
+
+@dataclass(frozen=True)
+class DecomposeConfig:
+    """Settings of :func:`decompose`.
+
+    Attributes:
+        tolerance: largest distance a part may reach outside the solid, or a surface point may
+            lie outside its part (fraction of the bounding-box diagonal); smaller gives more parts.
+        max_hull_vertices: vertices per part at most (count); 64 is PhysX's GPU limit.
+        max_parts: parts at most (count), None for no limit.
+        axis_cuts: axis-aligned cut positions tried per axis at each split (count).
+        plane_cuts: the mesh's own planes tried at each split, largest first (count).
+        score_points: surface points used to score a cut (count; a fixed stride subsample).
+        merge: merge neighbouring parts whose joint hull stays within the tolerance.
+    """
+
+    tolerance: float = 0.02
+    max_hull_vertices: int = 64
+    max_parts: int | None = None
+    axis_cuts: int = 7
+    plane_cuts: int = 12
+    score_points: int = 3000
+    merge: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.tolerance, (int, float)) and 0.0 < self.tolerance < 1.0):
+            raise PolysimError(f"config: tolerance must be a fraction of the diagonal in (0, 1), got {self.tolerance!r}")
+        if not (isinstance(self.max_hull_vertices, int) and self.max_hull_vertices >= 4):
+            raise PolysimError(f"config: max_hull_vertices must be an integer >= 4, got {self.max_hull_vertices!r}")
+        if self.max_parts is not None and not (isinstance(self.max_parts, int) and self.max_parts >= 1):
+            raise PolysimError(f"config: max_parts must be a positive integer or None, got {self.max_parts!r}")
+
+
+@dataclass(frozen=True)
+class Hull:
+    """One convex part: (m, 3) vertices, (f, 3) outward triangles, (k, 4) facet planes
+    ``n·x <= d``; ``error`` its disagreement with the solid (input units); ``budget_cost`` how much
+    farther a surface point lies outside it than outside the unreduced hull (0 when the vertex
+    budget did not bind)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    planes: np.ndarray
+    error: float
+    budget_cost: float
+    volume: float
+
+
+@dataclass
+class _Piece:
+    surface: np.ndarray  # (n, 3) mesh surface points of this piece
+    outward: np.ndarray  # (n, 3) their normals away from the solid
+    section: np.ndarray  # (s, 3) points on its cut faces
+    cells: np.ndarray  # (c,) flat indices of the solid's inside cells in this piece
+    hull: Hull | None = None
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """The parts and what bound them: ``bound`` is "tolerance", "max_parts" or "max_hull_vertices"
+    (a list of the budgets that bound), ``error`` the largest part error (fraction of diagonal)."""
+
+    hulls: list[Hull]
+    info: dict = field(default_factory=dict)
+
+
+def fit_hull(points: np.ndarray, max_vertices: int, stop: float) -> tuple[np.ndarray, float]:
+    """(vertex rows of ``points``, cost): the convex hull of ``points`` with at most ``max_vertices``
+    vertices, chosen greedily (farthest outside first) until every point is within ``stop`` of it;
+    ``cost`` is the largest distance of a point outside the chosen hull (input units)."""
+    hull = ConvexHull(points)
+    cand = points[hull.vertices]
+    limit = min(max_vertices, (MAX_HULL_FACES + 4) // 2)
+    if len(cand) <= limit and stop <= 0.0:
+        return cand, 0.0
+    start = [int(np.argmin(cand[:, 0])), int(np.argmax(cand[:, 0]))]
+    line = cand[start[1]] - cand[start[0]]
+    off = np.linalg.norm(np.cross(cand - cand[start[0]], line), axis=1)
+    start.append(int(np.argmax(off)))
+    normal = np.cross(cand[start[1]] - cand[start[0]], cand[start[2]] - cand[start[0]])
+    start.append(int(np.argmax(np.abs((cand - cand[start[0]]) @ normal))))
+    chosen = list(dict.fromkeys(start))
+    cost = np.inf
+    while True:
+        try:
+            h = ConvexHull(cand[chosen])
+        except QhullError:  # degenerate seed: fall back to the full hull's first vertices
+            chosen = list(range(min(limit, len(cand))))
+            h = ConvexHull(cand[chosen])
+        dist = cand @ h.equations[:, :3].T + h.equations[:, 3]
+        far = dist.max(axis=1)
+        cost = max(float(far.max()), 0.0)
+        if cost <= stop or len(chosen) >= limit:
+            break
+        # the farthest point of each facet that still misses one, farthest first (a quickhull
+        # step); at most a quarter of the remaining budget per round keeps the choice greedy
+        owner = np.argmax(dist, axis=0)
+        best = np.unique(owner[dist[owner, np.arange(dist.shape[1])] > stop])
+        best = best[np.argsort(-far[best], kind="stable")]
+        chosen.extend(best[: max(1, (limit - len(chosen)) // 4)].tolist())
+    return cand[sorted(chosen)], cost
+
+
+def _hull_mesh(vertices: np.ndarray, diag: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(vertices, outward faces, merged facet planes, volume) of the convex hull of ``vertices``."""
+    h = ConvexHull(vertices)
+    used = np.unique(h.simplices)
+    remap = np.full(len(vertices), -1)
+    remap[used] = np.arange(len(used))
+    verts = vertices[used]
+    faces = remap[h.simplices]
+    tri = verts[faces]
+    wrong = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), h.equations[:, :3]) < 0
+    faces[wrong] = faces[wrong][:, ::-1]
+    planes = h.equations.copy()
+    planes[:, 3] *= -1.0
+    return verts, faces.astype(np.int64), merge_planes(planes, diag), float(h.volume)
+
+
+def _sections(centres: np.ndarray, signed: np.ndarray, normal: np.ndarray, half: float, eps: float):
+    """Each side's cut face: its own cells next to the plane, projected onto it (a cell of one side
+    says nothing about the other side's section where the piece is not convex). Cells centred on
+    the plane (within ``eps``) may be on either side of the solid's boundary and are left out."""
+    out = []
+    for mask in ((signed < -eps) & (signed >= -half), (signed > eps) & (signed <= half)):
+        out.append(centres[mask] - signed[mask][:, None] * normal)
+    return out
+
+
+class _Decomposer:
+    def __init__(self, solid: MeshSolid, config: DecomposeConfig):
+        self.solid, self.config = solid, config
+        self.tol = config.tolerance * solid.diagonal
+        shape = np.array(solid.inside.shape)
+        self.shape = shape
+        self.inside_flat = solid.inside.reshape(-1)
+        dist = solid.outside_distance.reshape(-1)
+        far = np.flatnonzero(dist > solid.spacing)
+        far = far[np.argsort(-dist[far], kind="stable")]
+        self.far_centres = self.centres(far)
+        self.far_distance = dist[far].astype(np.float64)
+
+    def centres(self, flat: np.ndarray) -> np.ndarray:
+        return self.solid.cell_centres(np.column_stack(np.unravel_index(flat, tuple(self.shape))))
+
+    def hull_of(self, piece: _Piece) -> Hull:
+        """The piece's part and its error against the solid."""
+        s = self.solid
+        pts = np.vstack([piece.surface, piece.section]) if len(piece.section) else piece.surface
+        if len(pts) < 4:
+            pts = np.vstack([pts, self.centres(piece.cells)])
+        chosen, cost = fit_hull(pts, self.config.max_hull_vertices, 0.1 * self.tol)
+        verts, faces, planes, volume = _hull_mesh(chosen, s.diagonal)
+        # over-reach: cells outside the solid but inside the hull, by their distance to the solid;
+        # the far cells are sorted farthest first, so the first chunk with a hit holds the maximum
+        lo, hi = verts.min(axis=0), verts.max(axis=0)
+        box = np.all((self.far_centres >= lo) & (self.far_centres <= hi), axis=1)
+        cand = np.flatnonzero(box)
+        over = 0.0
+        for start in range(0, len(cand), 4096):
+            rows = cand[start:start + 4096]
+            hit = (self.far_centres[rows] @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
+            if hit.any():
+                over = float(self.far_distance[rows[np.argmax(hit)]] - s.spacing)
+                break
+        # under-reach: the piece's surface points outside the hull
+        under = float(max((piece.surface @ planes[:, :3].T - planes[:, 3]).max(initial=0.0), 0.0)) \
+            if len(piece.surface) else 0.0
+        return Hull(verts, faces, planes, max(over, under), cost, volume)
+
+    def _surface_side(self, surface: np.ndarray, outward: np.ndarray, normal: np.ndarray, offset: float):
+        """(n,) signed side of surface points; points on the plane go to the side their solid is on."""
+        return surface @ normal - offset - ON_PLANE * self.solid.diagonal * (outward @ normal)
+
+    def _side_points(self, piece: _Piece, normal: np.ndarray, offset: float, stride: int):
+        """Both sides' hull points of a cut (surface subsample, old sections, new section)."""
+        half = self.solid.spacing * float(np.abs(normal).sum())
+        sp = piece.surface[::stride]
+        s_sp = self._surface_side(sp, piece.outward[::stride], normal, offset)
+        sec = piece.section[::stride]
+        s_sec = sec @ normal - offset if len(sec) else np.zeros(0)
+        cen = self.centres(piece.cells)
+        s_cen = cen @ normal - offset
+        cut_a, cut_b = _sections(cen, s_cen, normal, half, ON_PLANE * self.solid.diagonal)
+        return ([np.vstack([sp[s_sp < 0], sec[s_sec < 0], cut_a]), np.vstack([sp[s_sp >= 0], sec[s_sec >= 0], cut_b])],
+                s_cen)
+
+    def candidates(self, piece: _Piece) -> list[tuple[np.ndarray, float]]:
+        """Cut planes to try: the mesh's own planes through the piece (only those on a flat-faced
+        mesh) and axis-aligned planes at even steps across it."""
+        cen = self.centres(piece.cells)
+        lo, hi = cen.min(axis=0), cen.max(axis=0)
+        planar = bool(self.solid.info.get("planar"))
+        out = [] if planar else self._axis_cuts(lo, hi)
+        tried = 0
+        for plane in self.solid.planes:
+            if tried >= self.config.plane_cuts and not planar:
+                break
+            s = cen @ plane[:3] - plane[3]
+            below = np.count_nonzero(s < 0)
+            if min(below, len(s) - below) >= max(8, 0.02 * len(s)):
+                out.append((plane[:3].copy(), float(plane[3])))
+                tried += 1
+        return out if out else self._axis_cuts(lo, hi)
+
+    def _axis_cuts(self, lo: np.ndarray, hi: np.ndarray) -> list[tuple[np.ndarray, float]]:
+        out = []
+        for axis in range(3):
+            if hi[axis] - lo[axis] < 2 * self.solid.spacing:
+                continue
+            n = np.eye(3)[axis]
+            for t in (np.arange(self.config.axis_cuts) + 1) / (self.config.axis_cuts + 1):
+                out.append((n, float(lo[axis] + t * (hi[axis] - lo[axis]))))
+        return out
+
+    def split(self, piece: _Piece) -> tuple[_Piece, _Piece] | None:
+        stride = max(1, len(piece.surface) // self.config.score_points)
+        best = None
+        for normal, offset in self.candidates(piece):
+            sides, s_cen = self._side_points(piece, normal, offset, stride)
+            n_below = np.count_nonzero(s_cen < 0)
+            if n_below == 0 or n_below == len(s_cen) or min(len(sides[0]), len(sides[1])) < 4:
+                continue
+            try:
+                score = sum(ConvexHull(p).volume for p in sides)
+            except QhullError:
+                continue
+            if best is None or score < best[0] - 1e-12 * self.solid.diagonal**3:
+                best = (score, normal, offset)
+        if best is None:
+            return None
+        _, normal, offset = best
+        half = self.solid.spacing * float(np.abs(normal).sum())
+        cen = self.centres(piece.cells)
+        s_cen = cen @ normal - offset
+        cut_a, cut_b = _sections(cen, s_cen, normal, half, ON_PLANE * self.solid.diagonal)
+        below_sp = self._surface_side(piece.surface, piece.outward, normal, offset) < 0
+        below_sec = piece.section @ normal - offset < 0
+        eps = ON_PLANE * self.solid.diagonal
+        return (_Piece(piece.surface[below_sp], piece.outward[below_sp], np.vstack([piece.section[below_sec], cut_a]),
+                       piece.cells[s_cen < -eps]),
+                _Piece(piece.surface[~below_sp], piece.outward[~below_sp], np.vstack([piece.section[~below_sec], cut_b]),
+                       piece.cells[s_cen > eps]))
+
+    def run(self) -> Decomposition:
+        cells = np.flatnonzero(self.inside_flat)
+        root = _Piece(self.solid.surface, self.solid.surface_normals, np.zeros((0, 3)), cells)
+        root.hull = self.hull_of(root)
+        done: list[_Piece] = []
+        heap = [(-root.hull.error, 0, root)]
+        counter = 1
+        max_parts = self.config.max_parts
+        bound = "tolerance"
+        while heap:
+            err, _, piece = heap[0]
+            if -err <= self.tol:
+                break
+            if max_parts is not None and len(heap) + len(done) >= max_parts:
+                bound = "max_parts"
+                break
+            heapq.heappop(heap)
+            pair = self.split(piece) if len(piece.cells) >= 16 else None
+            if pair is None:
+                done.append(piece)
+                continue
+            for child in pair:
+                if len(child.cells) == 0 and len(child.surface) < 4:
+                    continue
+                child.hull = self.hull_of(child)
+                heapq.heappush(heap, (-child.hull.error, counter, child))
+                counter += 1
+        pieces = done + [p for _, _, p in sorted(heap, key=lambda t: t[1])]
+        if self.config.merge:
+            pieces = self.merge(pieces)
+        hulls = sorted((p.hull for p in pieces), key=lambda h: -h.volume)
+        error = max(h.error for h in hulls) / self.solid.diagonal
+        budget = max(h.budget_cost for h in hulls) / self.solid.diagonal
+        bounds = [bound] if bound != "tolerance" or error <= self.config.tolerance else ["resolution"]
+        limit = min(self.config.max_hull_vertices, (MAX_HULL_FACES + 4) // 2)
+        budget_bound = sum(1 for h in hulls if len(h.vertices) >= limit and h.budget_cost > 0.1 * self.tol)
+        if budget_bound:
+            bounds.append("max_hull_vertices")
+        return Decomposition(hulls, {"bound": bounds, "error": error, "budget_cost": budget,
+                                     "budget_bound_hulls": budget_bound, "parts": len(hulls)})
+
+    def merge(self, pieces: list[_Piece]) -> list[_Piece]:
+        """Greedily merge touching pieces whose joint hull stays within the tolerance (the pair
+        with the smallest joint error first)."""
+        gap = 2.0 * self.solid.spacing
+        alive = dict(enumerate(pieces))
+        box = {k: (p.hull.vertices.min(0), p.hull.vertices.max(0)) for k, p in alive.items()}
+        joints: dict[tuple[int, int], _Piece] = {}
+
+        def consider(i: int, j: int) -> None:
+            if np.any(box[i][0] > box[j][1] + gap) or np.any(box[j][0] > box[i][1] + gap):
+                return
+            a, b = alive[i], alive[j]
+            joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
+                           np.vstack([a.section, b.section]),
+                           np.concatenate([a.cells, b.cells]))
+            joint.hull = self.hull_of(joint)
+            if joint.hull.error <= self.tol:
+                joints[(i, j)] = joint
+
+        keys = sorted(alive)
+        for x, i in enumerate(keys):
+            for j in keys[x + 1:]:
+                consider(i, j)
+        next_key = len(pieces)
+        while joints:
+            (i, j), joint = min(joints.items(), key=lambda kv: (kv[1].hull.error, kv[0]))
+            del alive[i], alive[j]
+            joints = {k: v for k, v in joints.items() if not set(k) & {i, j}}
+            alive[next_key] = joint
+            box[next_key] = (joint.hull.vertices.min(0), joint.hull.vertices.max(0))
+            for k in sorted(alive):
+                if k != next_key:
+                    consider(k, next_key)
+            next_key += 1
+        return [alive[k] for k in sorted(alive)]
+
+
+def decompose(solid: MeshSolid, config: DecomposeConfig | None = None) -> Decomposition:
+    """Convex parts of ``solid`` within ``config.tolerance`` and its budgets (see the module)."""
+    return _Decomposer(solid, DecomposeConfig() if config is None else config).run()
