@@ -2,7 +2,8 @@
 
 ``polysim.pipeline.reconstruct`` sends mesh files here instead of sampling them into a cloud: the
 mesh already says what is inside, so the parts are fitted to that solid within ``config.mesh``'s
-tolerance and budgets (``polysim.stages.mesh_decompose``).
+tolerance and budgets (``polysim.stages.mesh_decompose``). Closed flat-faced meshes keep the
+plane pipeline, whose parts are bounded by the faces' own planes exactly.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
 
 
 def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
-    """The :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its Config)."""
+    """The :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its Config), or None
+    for a closed flat-faced mesh: the plane pipeline recovers those exactly from their samples
+    (its fitted planes are the faces), so the caller samples it into a cloud instead."""
     from .clustering import Clusters
     from .pipeline import Part, Reconstruction
     from .planes import Planes
@@ -40,6 +43,8 @@ def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
     settings = config.stage("mesh")
     with progress.stage("load"):
         solid = load_mesh_solid(path)
+    if solid.info["planar"] and solid.info["watertight"]:
+        return None
     with progress.stage("decompose"):
         result = decompose(solid, settings)
     if not result.hulls:

@@ -75,3 +75,68 @@ def surface_distance(
         dists.append(dist)
     pooled = np.concatenate(dists) / diag
     return float(pooled.mean()), float(np.percentile(pooled, 95))
+
+
+def hulls_contain(hulls: Sequence[np.ndarray], points: np.ndarray) -> np.ndarray:
+    """(n,) True where a point lies in the convex hull of some (m_i, 3) vertex array of ``hulls``."""
+    from scipy.spatial import ConvexHull
+
+    out = np.zeros(len(points), dtype=bool)
+    for verts in hulls:
+        eq = ConvexHull(verts).equations
+        box = np.all((points >= verts.min(axis=0)) & (points <= verts.max(axis=0)), axis=1)
+        rows = np.flatnonzero(box & ~out)
+        for start in range(0, len(rows), 65536):  # blocks bound memory
+            block = rows[start:start + 65536]
+            out[block] = (points[block] @ eq[:, :3].T + eq[:, 3]).max(axis=1) <= 0.0
+    return out
+
+
+def mesh_volume_iou(hulls: Sequence[np.ndarray], solid) -> float:
+    """Volume IoU of the union of convex hulls (vertex arrays) and a mesh's winding-number solid
+    (``polysim.io.mesh_solid.MeshSolid``): exact booleans on the union of its bodies when every
+    body is watertight, else counted on the solid's grid cells."""
+    if solid.info.get("watertight"):
+        bodies = trimesh.Trimesh(solid.vertices, solid.faces, process=True).split(only_watertight=False)
+        if all(b.is_volume for b in bodies):
+            try:
+                return volume_iou([trimesh.convex.convex_hull(h) for h in hulls], list(bodies))
+            except PolysimError:
+                pass
+    idx = np.argwhere(np.ones(solid.inside.shape, dtype=bool))
+    mine = hulls_contain(hulls, solid.cell_centres(idx)).reshape(solid.inside.shape)
+    union = np.count_nonzero(mine | solid.inside)
+    return float(np.count_nonzero(mine & solid.inside) / union) if union else 0.0
+
+
+def mesh_surface_distance(hulls: Sequence[np.ndarray], solid, n_samples: int = 20000) -> tuple[float, float]:
+    """(mean, max) symmetric distance between the union of convex hulls and the boundary of a mesh's
+    winding-number solid (mesh faces with the solid on one side only), fraction of the diagonal.
+    Samples on a hull inside another hull are not on the union's boundary and are left out."""
+    import igl
+    from scipy.spatial import ConvexHull
+
+    v, f = solid.vertices, solid.faces
+    tri = v[f]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    c, delta = tri.mean(axis=1), 0.25 * solid.spacing
+    side = solid.winding(np.vstack([c + delta * normal, c - delta * normal])).reshape(2, -1) > 0.5
+    boundary = f[side[0] != side[1]]
+    if len(boundary) == 0:
+        boundary = f
+    rng = np.random.default_rng(0)
+    ref_pts, _ = sample_triangles(v, boundary, n_samples, rng)
+    meshes = [ConvexHull(h) for h in hulls]
+    hv = np.vstack([m.points for m in meshes])
+    offsets = np.cumsum([0] + [len(m.points) for m in meshes])
+    hf = np.vstack([m.simplices + o for m, o in zip(meshes, offsets)]).astype(np.int64)
+    part_pts, _ = sample_triangles(hv, hf, n_samples, rng)
+    internal = np.zeros(len(part_pts), dtype=bool)  # strictly inside another hull
+    for m in meshes:
+        internal |= (part_pts @ m.equations[:, :3].T + m.equations[:, 3]).max(axis=1) < -1e-6 * solid.diagonal
+    part_pts = part_pts[~internal] if (~internal).any() else part_pts
+    d1, _, _ = igl.point_mesh_squared_distance(ref_pts, hv, hf)
+    d2, _, _ = igl.point_mesh_squared_distance(part_pts, v, boundary)
+    pooled = np.sqrt(np.concatenate([d1, d2])) / solid.diagonal
+    return float(pooled.mean()), float(pooled.max())

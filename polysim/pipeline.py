@@ -436,7 +436,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
     if isinstance(cloud_or_path, (str, os.PathLike)) and import_module("polysim.io.mesh_solid").is_mesh_file(cloud_or_path):
-        return import_module("polysim.mesh_reconstruct").reconstruct_mesh(cloud_or_path, config, progress)
+        solid = import_module("polysim.mesh_reconstruct").reconstruct_mesh(cloud_or_path, config, progress)
+        if solid is not None:
+            return solid
     rng = np.random.default_rng(0 if config.solver == "exact" else seed)
     with progress.stage("load"):
         cloud = load_input(cloud_or_path)

@@ -67,6 +67,7 @@ class MeshSolid:
             that is inside or holds a surface point (0 there), input units.
         surface: (n, 3) points of the mesh surface that border the solid (vertices and samples).
         surface_normals: (n, 3) their unit normals pointing away from the solid.
+        boundary: (n,) bool, True for points on the solid's boundary (not on faces inside it).
         planes: (k, 4) ``nx ny nz d`` of the mesh's coplanar face groups, largest area first.
         info: what preparation did (faces read, used, reduced, watertight, volume).
     """
@@ -81,6 +82,7 @@ class MeshSolid:
     outside_distance: np.ndarray
     surface: np.ndarray
     surface_normals: np.ndarray
+    boundary: np.ndarray
     planes: np.ndarray
     info: dict = field(default_factory=dict, compare=False)
 
@@ -266,6 +268,10 @@ def mesh_solid(mesh: RawMesh, name: str | Path = "mesh", config: SolidConfig | N
     keep = border[face_of]
     surface = np.vstack([vertices[used], pts[keep]])
     surface_normals = np.vstack([vnormal[used], outward[face_of[keep]]])
+    outer = (side[0] > 0.5) != (side[1] > 0.5)  # the solid on one side only: its true boundary
+    on_outer = np.zeros(len(vertices), dtype=bool)
+    on_outer[faces[outer].reshape(-1)] = True
+    boundary = np.concatenate([on_outer[used], outer[face_of[keep]]])
     touched = inside.copy()  # distances to the solid count from its surface too (walls thinner than a cell)
     cell = np.clip(np.rint((surface - origin) / spacing).astype(np.int64), 0, np.array(shape) - 1)
     touched[tuple(cell.T)] = True
@@ -280,7 +286,7 @@ def mesh_solid(mesh: RawMesh, name: str | Path = "mesh", config: SolidConfig | N
     info["planar"] = bool(len(planes) <= config.max_planar_groups and
                           len(coplanar_planes(vertices, faces, SolidConfig(min_plane_area=0.0))) <= config.max_planar_groups)
     return MeshSolid(str(Path(str(name)).stem), vertices, faces, diag, origin, float(spacing), inside,
-                     outside_distance, surface, surface_normals, planes, info)
+                     outside_distance, surface, surface_normals, boundary, planes, info)
 
 
 def is_watertight(faces: np.ndarray) -> bool:

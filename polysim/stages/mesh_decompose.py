@@ -65,9 +65,9 @@ class DecomposeConfig:
 @dataclass(frozen=True)
 class Hull:
     """One convex part: (m, 3) vertices, (f, 3) outward triangles, (k, 4) facet planes
-    ``n·x <= d``; ``error`` its disagreement with the solid (input units); ``budget_cost`` how much
-    farther a surface point lies outside it than outside the unreduced hull (0 when the vertex
-    budget did not bind)."""
+    ``n·x <= d``; ``error`` its disagreement with the solid (input units), found at ``worst``;
+    ``budget_cost`` the largest distance of a hull point outside the reduced hull (0 when the
+    vertex budget did not bind)."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -75,12 +75,14 @@ class Hull:
     error: float
     budget_cost: float
     volume: float
+    worst: np.ndarray | None = None
 
 
 @dataclass
 class _Piece:
     surface: np.ndarray  # (n, 3) mesh surface points of this piece
     outward: np.ndarray  # (n, 3) their normals away from the solid
+    boundary: np.ndarray  # (n,) bool, on the solid's boundary (not an internal face)
     section: np.ndarray  # (s, 3) points on its cut faces
     cells: np.ndarray  # (c,) flat indices of the solid's inside cells in this piece
     hull: Hull | None = None
@@ -162,6 +164,7 @@ class _Decomposer:
     def __init__(self, solid: MeshSolid, config: DecomposeConfig):
         self.solid, self.config = solid, config
         self.tol = config.tolerance * solid.diagonal
+        self.planar = bool(solid.info.get("planar"))
         shape = np.array(solid.inside.shape)
         self.shape = shape
         self.inside_flat = solid.inside.reshape(-1)
@@ -185,19 +188,31 @@ class _Decomposer:
         # over-reach: cells outside the solid but inside the hull, by their distance to the solid;
         # the far cells are sorted farthest first, so the first chunk with a hit holds the maximum
         lo, hi = verts.min(axis=0), verts.max(axis=0)
-        box = np.all((self.far_centres >= lo) & (self.far_centres <= hi), axis=1)
-        cand = np.flatnonzero(box)
-        over = 0.0
+        if self.planar:  # exact: a polyhedral piece's hull covers empty space only where its boundary dips
+            cand = np.zeros(0, dtype=np.int64)
+        else:
+            cand = np.flatnonzero(np.all((self.far_centres >= lo) & (self.far_centres <= hi), axis=1))
+        over, worst = 0.0, None
         for start in range(0, len(cand), 4096):
             rows = cand[start:start + 4096]
             hit = (self.far_centres[rows] @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
             if hit.any():
                 over = float(self.far_distance[rows[np.argmax(hit)]] - s.spacing)
+                worst = self.far_centres[rows[np.argmax(hit)]]
                 break
         # under-reach: the piece's surface points outside the hull
-        under = float(max((piece.surface @ planes[:, :3].T - planes[:, 3]).max(initial=0.0), 0.0)) \
-            if len(piece.surface) else 0.0
-        return Hull(verts, faces, planes, max(over, under), cost, volume)
+        worst = None if over == 0.0 else worst
+        under = depth = 0.0
+        if len(piece.surface):
+            signed = piece.surface @ planes[:, :3].T - planes[:, 3]
+            miss = signed.max(axis=1)  # > 0: outside the hull
+            if miss.max() > max(over, 0.0):
+                under, worst = float(miss.max()), piece.surface[int(np.argmax(miss))]
+            # concavity: boundary points deep inside the hull mean the piece is not convex there
+            inner = np.where(piece.boundary, -miss, 0.0)
+            if inner.max() > max(over, under):
+                depth, worst = float(inner.max()), piece.surface[int(np.argmax(inner))]
+        return Hull(verts, faces, planes, max(over, under, depth), cost, volume, worst)
 
     def _surface_side(self, surface: np.ndarray, outward: np.ndarray, normal: np.ndarray, offset: float):
         """(n,) signed side of surface points; points on the plane go to the side their solid is on."""
@@ -220,16 +235,20 @@ class _Decomposer:
         """Cut planes to try: the mesh's own planes through the piece (only those on a flat-faced
         mesh) and axis-aligned planes at even steps across it."""
         cen = self.centres(piece.cells)
-        lo, hi = cen.min(axis=0), cen.max(axis=0)
-        planar = bool(self.solid.info.get("planar"))
+        span = cen if len(cen) else piece.surface
+        lo, hi = span.min(axis=0), span.max(axis=0)
+        planar = self.planar
         out = [] if planar else self._axis_cuts(lo, hi)
+        if not planar and piece.hull is not None and piece.hull.worst is not None:
+            out += [(np.eye(3)[axis], float(piece.hull.worst[axis])) for axis in range(3)]  # through the worst spot
         tried = 0
         for plane in self.solid.planes:
             if tried >= self.config.plane_cuts and not planar:
                 break
-            s = cen @ plane[:3] - plane[3]
-            below = np.count_nonzero(s < 0)
-            if min(below, len(s) - below) >= max(8, 0.02 * len(s)):
+            s = (piece.surface if planar else cen) @ plane[:3] - plane[3]  # thin walls have few cells
+            eps = ON_PLANE * self.solid.diagonal
+            below, above = np.count_nonzero(s < -eps), np.count_nonzero(s > eps)
+            if min(below, above) >= max(8, 0.02 * len(s)):
                 out.append((plane[:3].copy(), float(plane[3])))
                 tried += 1
         return out if out else self._axis_cuts(lo, hi)
@@ -250,7 +269,7 @@ class _Decomposer:
         for normal, offset in self.candidates(piece):
             sides, s_cen = self._side_points(piece, normal, offset, stride)
             n_below = np.count_nonzero(s_cen < 0)
-            if n_below == 0 or n_below == len(s_cen) or min(len(sides[0]), len(sides[1])) < 4:
+            if (not self.planar and (n_below == 0 or n_below == len(s_cen))) or min(len(sides[0]), len(sides[1])) < 4:
                 continue
             try:
                 score = sum(ConvexHull(p).volume for p in sides)
@@ -268,14 +287,14 @@ class _Decomposer:
         below_sp = self._surface_side(piece.surface, piece.outward, normal, offset) < 0
         below_sec = piece.section @ normal - offset < 0
         eps = ON_PLANE * self.solid.diagonal
-        return (_Piece(piece.surface[below_sp], piece.outward[below_sp], np.vstack([piece.section[below_sec], cut_a]),
+        return (_Piece(piece.surface[below_sp], piece.outward[below_sp], piece.boundary[below_sp], np.vstack([piece.section[below_sec], cut_a]),
                        piece.cells[s_cen < -eps]),
-                _Piece(piece.surface[~below_sp], piece.outward[~below_sp], np.vstack([piece.section[~below_sec], cut_b]),
+                _Piece(piece.surface[~below_sp], piece.outward[~below_sp], piece.boundary[~below_sp], np.vstack([piece.section[~below_sec], cut_b]),
                        piece.cells[s_cen > eps]))
 
     def run(self) -> Decomposition:
         cells = np.flatnonzero(self.inside_flat)
-        root = _Piece(self.solid.surface, self.solid.surface_normals, np.zeros((0, 3)), cells)
+        root = _Piece(self.solid.surface, self.solid.surface_normals, self.solid.boundary, np.zeros((0, 3)), cells)
         root.hull = self.hull_of(root)
         done: list[_Piece] = []
         heap = [(-root.hull.error, 0, root)]
@@ -290,7 +309,7 @@ class _Decomposer:
                 bound = "max_parts"
                 break
             heapq.heappop(heap)
-            pair = self.split(piece) if len(piece.cells) >= 16 else None
+            pair = self.split(piece) if len(piece.cells) >= 16 or (self.planar and len(piece.surface) >= 16) else None
             if pair is None:
                 done.append(piece)
                 continue
@@ -327,6 +346,7 @@ class _Decomposer:
                 return
             a, b = alive[i], alive[j]
             joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
+                           np.concatenate([a.boundary, b.boundary]),
                            np.vstack([a.section, b.section]),
                            np.concatenate([a.cells, b.cells]))
             joint.hull = self.hull_of(joint)

@@ -1,0 +1,101 @@
+"""Meshes as solids (issue 16): the winding-number solid of messy meshes, hull budgets that are
+never exceeded, flat meshes split along their own faces, curved ones within the tolerance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from polysim.errors import PolysimError
+from polysim.io._common import RawMesh
+from polysim.io.mesh_solid import load_mesh_solid, mesh_solid
+from polysim.metrics import mesh_volume_iou
+from polysim.pipeline import Config, reconstruct
+from polysim.stages.mesh_decompose import MAX_HULL_FACES, DecomposeConfig, decompose
+
+
+def _soup(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Every triangle with its own three vertices (as STL stores them)."""
+    v = np.asarray(mesh.vertices)[np.asarray(mesh.faces)].reshape(-1, 3)
+    return v, np.arange(len(v)).reshape(-1, 3)
+
+
+def test_open_duplicated_multibody_mesh_gives_a_sensible_solid():
+    """A unit cube as a triangle soup with one face missing, an internal face across it and an
+    overlapping second box: the solid is the union of the two boxes, not the sheet."""
+    cube = trimesh.creation.box((1, 1, 1))
+    v, f = _soup(cube)
+    f = f[2:]  # open: one square face removed
+    inner = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0]])  # an internal face
+    other = trimesh.creation.box((1, 1, 1), transform=trimesh.transformations.translation_matrix([0.5, 0.5, 0.5]))
+    ov, of = _soup(other)
+    vertices = np.vstack([v, inner, ov])
+    faces = np.vstack([f, [[len(v), len(v) + 1, len(v) + 2]], of + len(v) + 3])
+    solid = mesh_solid(RawMesh(vertices, faces), "messy.stl")
+    union = 2.0 - 0.125
+    assert abs(solid.volume - union) < 0.08 * union
+    assert solid.contains(np.array([[0.0, 0.0, 0.25], [0.75, 0.75, 0.75]])).all()
+    assert not solid.contains(np.array([[2.0, 2.0, 2.0], [-0.4, 0.9, 0.9]])).any()
+
+
+def test_a_mesh_enclosing_nothing_is_refused_naming_the_file(tmp_path):
+    path = tmp_path / "sheet.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n")
+    with pytest.raises(PolysimError, match="sheet.obj") as err:
+        reconstruct(path)
+    assert "\n" not in str(err.value)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(vertices=st.sampled_from([8, 12, 20, 64]), parts=st.sampled_from([1, 2, 3, None]),
+       shape=st.sampled_from(["sphere", "capsule", "torus"]))
+def test_hull_budgets_are_never_exceeded(vertices, parts, shape):
+    mesh = {"sphere": lambda: trimesh.creation.icosphere(3),
+            "capsule": lambda: trimesh.creation.capsule(1.0, 0.5),
+            "torus": lambda: trimesh.creation.torus(1.0, 0.3)}[shape]()
+    solid = mesh_solid(RawMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), shape)
+    result = decompose(solid, DecomposeConfig(tolerance=0.03, max_hull_vertices=vertices, max_parts=parts))
+    assert parts is None or len(result.hulls) <= parts
+    for hull in result.hulls:
+        assert len(hull.vertices) <= vertices
+        assert len(hull.faces) <= MAX_HULL_FACES
+        assert np.all(hull.vertices @ hull.planes[:, :3].T - hull.planes[:, 3] <= 1e-9 * solid.diagonal)
+    if parts == 1 and shape == "torus":  # one part cannot follow a torus: the budget bound, and says so
+        assert "max_parts" in result.info["bound"]
+
+
+def test_tray_stays_five_boxes(data_dir):
+    rec = reconstruct(data_dir / "tray_textured.obj")
+    solid = load_mesh_solid(data_dir / "tray_textured.obj")
+    assert len(rec.polytopes) == 5
+    assert mesh_volume_iou([p.vertices for p in rec.polytopes], solid) >= 0.98
+
+
+def test_curved_icosphere_reaches_iou_0_9(tmp_path):
+    path = tmp_path / "ball.stl"
+    trimesh.creation.icosphere(3).export(path)
+    rec = reconstruct(path)
+    solid = load_mesh_solid(path)
+    assert mesh_volume_iou([p.vertices for p in rec.polytopes], solid) >= 0.9
+    assert all(len(p.vertices) <= 64 for p in rec.polytopes)
+
+
+@pytest.mark.slow
+def test_curved_robot_link_reaches_iou_0_9():
+    import pybullet_data
+    from pathlib import Path
+
+    path = Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "meshes" / "link_3.stl"
+    rec = reconstruct(path)
+    solid = load_mesh_solid(path)
+    assert mesh_volume_iou([p.vertices for p in rec.polytopes], solid) >= 0.9
+
+
+def test_same_mesh_gives_the_same_bytes(data_dir):
+    config = Config(mesh=DecomposeConfig(tolerance=0.04))
+    first = reconstruct(data_dir / "cubes.off", config).to_json()
+    assert first == reconstruct(data_dir / "cubes.off", config).to_json()
+    assert len(reconstruct(data_dir / "cubes.off", config).polytopes) == 2
