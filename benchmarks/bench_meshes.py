@@ -47,7 +47,8 @@ import numpy as np
 tool, path, out, tol = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
 t = time.perf_counter()
 if tool == "polysim":
-    from polysim.pipeline import Config, reconstruct
+    from polysim.config import Config
+    from polysim.pipeline import reconstruct
     from polysim.stages.mesh_decompose import DecomposeConfig
     rec = reconstruct(path, Config(mesh=DecomposeConfig(tolerance=tol)))
     hulls = [p.vertices for p in rec.polytopes]
@@ -86,7 +87,7 @@ def score(row: dict, reference) -> dict:
     """Parts, max hull vertices/faces, IoU and surface distance against the reference solid."""
     from scipy.spatial import ConvexHull
 
-    from polysim.metrics import mesh_surface_distance, mesh_volume_iou
+    from polysim.evaluation.metrics import mesh_surface_distance, mesh_volume_iou
 
     if "error" in row:
         return {"error": row["error"]}

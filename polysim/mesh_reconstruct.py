@@ -12,11 +12,13 @@ import os
 
 import numpy as np
 
-from .cloud import PointCloud
-from .errors import PolysimError
-from .io.mesh_solid import MeshSolid, load_mesh_solid
-from .progress import Progress
-from .stages.mesh_decompose import Hull, decompose
+from polysim.errors import PolysimError
+from polysim.geometry.cloud import PointCloud
+from polysim.io.mesh_solid import MeshSolid, load_mesh_solid
+from polysim.stages.clustering import Clusters
+from polysim.stages.mesh_decompose import Hull, decompose
+from polysim.stages.planes import Planes
+from polysim.util.progress import Progress
 
 
 def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
@@ -36,11 +38,9 @@ def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
     """The :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its Config), or None
     for a closed flat-faced mesh: the plane pipeline recovers those exactly from their samples
     (its fitted planes are the faces), so the caller samples it into a cloud instead."""
-    from .clustering import Clusters
-    from .pipeline import Part, Reconstruction
-    from .planes import Planes
+    from polysim.pipeline import Part, Reconstruction
 
-    settings = config.stage("mesh")
+    settings = config.mesh
     with progress.stage("load"):
         solid = load_mesh_solid(path)
     if solid.info["planar"] and solid.info["watertight"]:

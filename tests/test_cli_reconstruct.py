@@ -10,9 +10,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from polysim.cli import main
-from polysim.commands.demo import demo_input, write_demo_scan
+from demo_scan import write_demo_scan
+
+from polysim.commands.demo import demo_input
 
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,6 +28,7 @@ def run(*args, cwd=None):
                           cwd=cwd, env=env)
 
 
+@pytest.mark.slow
 def test_reconstruct_writes_json_preview_and_assets(tmp_path):
     out = tmp_path / "out"
     proc = run("reconstruct", demo_input(), "-o", out, "--seed", "3", "--formats", "mjcf,urdf")
@@ -82,10 +86,11 @@ def test_an_existing_output_is_refused_before_the_reconstruction_runs(tmp_path, 
         assert [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()] == [existing]
 
 
+@pytest.mark.slow
 def test_a_failing_physics_check_is_reported_but_keeps_exit_code_zero(tmp_path, capsys, monkeypatch):
     import dataclasses
 
-    import polysim.check as check
+    import polysim.checks as check
 
     strict = dataclasses.replace(check.QUICK, max_vertices=4)  # every box part (8 corners) is over budget
     monkeypatch.setattr(check, "quick_check", lambda parts: check.check_parts(parts, strict))
@@ -98,6 +103,7 @@ def test_a_failing_physics_check_is_reported_but_keeps_exit_code_zero(tmp_path, 
     assert main(["reconstruct", *args, "--no-check", "--overwrite"]) == 0
     assert "  check    " not in capsys.readouterr().out
 
+@pytest.mark.slow
 def test_config_file_and_clustering_flags(tmp_path):
     config = tmp_path / "c.toml"
     config.write_text("[evolve]\npopulation = 30\n")
@@ -112,6 +118,7 @@ def test_config_file_and_clustering_flags(tmp_path):
     assert proc.returncode == 2 and "populaton" in proc.stderr
 
 
+@pytest.mark.slow
 def test_demo_runs_without_arguments_and_says_where(tmp_path):
     proc = run("demo", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -131,14 +138,10 @@ def test_bundled_scan_is_reproducible_from_our_generator(tmp_path):
 
 
 def test_clustering_and_solver_flags_select_the_papers_pipeline(tmp_path):
-    import argparse
+    from polysim.commands.reconstruct import ReconstructOptions, build_config
 
-    from polysim.commands.reconstruct import build_config
-
-    args = argparse.Namespace(config=None, clustering="wcseg", solver="exact")
-    config = build_config(args)
-    assert config.stage("exact").scope == "cluster" and config.evolve.scope == "cluster"
-    assert config.stage("clustering").method == "wcseg" and config.solver == "exact"
-    default = build_config(argparse.Namespace(config=None, clustering=None, solver=None))
-    assert default.evolve.scope == "object" and default.solver == "ea"
-    assert default.stage("exact").scope == "auto"
+    config = build_config(ReconstructOptions(clustering="wcseg", solver="exact"))
+    assert config.scope == "cluster" and not config.object_scope(3)
+    assert config.clustering.method == "wcseg" and config.solver == "exact"
+    default = build_config(ReconstructOptions())
+    assert default.scope is None and default.solver == "ea" and default.object_scope(100)

@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 from polysim.errors import PolysimError
 from polysim.io._common import RawMesh
 from polysim.io.mesh_solid import load_mesh_solid, mesh_solid
-from polysim.metrics import mesh_volume_iou
-from polysim.pipeline import Config, reconstruct
+from polysim.config import Config
+from polysim.evaluation.metrics import mesh_volume_iou
+from polysim.pipeline import reconstruct
 from polysim.stages.mesh_decompose import MAX_HULL_FACES, DecomposeConfig, decompose
 
 

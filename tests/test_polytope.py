@@ -9,7 +9,7 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
 from polysim.errors import PolysimError
-from polysim.polytope import Polytope, to_manifold, union_manifold, union_mesh
+from polysim.geometry.polytope import Polytope, to_manifold, union_manifold, union_mesh
 
 
 def random_polytope(rng: np.random.Generator, k: int = 20) -> Polytope:
@@ -383,6 +383,7 @@ def test_step_of_antiparallel_planes_keeps_all_eight_corners():
     assert hull.volume == pytest.approx(true_volume, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_near_degenerate_boxes_match_qhull():
     """Rotated boxes, 1e3:1 aspect at most, far from the origin, normals jittered by 1e-9..1e-3:
     no exception, and the vertices match Qhull's half-space intersection up to the merge tolerance."""

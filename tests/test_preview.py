@@ -8,9 +8,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from polysim.preview import mujoco_backend, render_image, render_preview
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.preview import mujoco_backend, render_image, render_preview
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -24,7 +25,7 @@ try:
     mujoco.Renderer(model, 32, 32)
 except Exception:
     pass
-from polysim.preview import mujoco_backend, render_image, render_preview
+from polysim.evaluation.preview import mujoco_backend, render_image, render_preview
 assert mujoco_backend() == "glfw"
 pts = np.random.default_rng(0).random((500, 3))
 for _ in range(2):
@@ -40,6 +41,7 @@ def _scene():
     return sample_surface(solid, 3000, random_state=0).points, [p.mesh() for p in solid.parts]
 
 
+@pytest.mark.slow
 def test_a_process_with_mujoco_on_glfw_and_no_display_survives(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env.update(MUJOCO_GL="glfw", PYTHONPATH=str(REPO))
@@ -52,6 +54,7 @@ def test_a_process_with_mujoco_on_glfw_and_no_display_survives(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_child_and_in_process_renders_agree(tmp_path):
     points, meshes = _scene()
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -62,7 +65,7 @@ def test_child_and_in_process_renders_agree(tmp_path):
         assert how in ("mujoco-child", "matplotlib")
         return
     assert how == "mujoco" and image.shape == (240, 360, 3) and image.dtype == np.uint8
-    from polysim.preview import _render_child
+    from polysim.evaluation.preview import _render_child
 
     child = _render_child(points, meshes, 120, ((45.0, -30.0), (135.0, -20.0), (-70.0, -60.0)))
     assert child is not None and child.shape == image.shape
@@ -75,7 +78,7 @@ def test_child_and_in_process_renders_agree(tmp_path):
 
 
 def test_matplotlib_fallback_draws_the_same_layout(monkeypatch):
-    import polysim.preview as preview
+    import polysim.evaluation.preview as preview
 
     monkeypatch.setattr(preview, "mujoco_backend", lambda: "none")
     monkeypatch.setattr(preview, "_render_child", lambda *a: None)

@@ -18,14 +18,14 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import polysim  # noqa: E402
-from polysim.cloud import PointCloud  # noqa: E402
+from polysim.geometry.cloud import PointCloud  # noqa: E402
 from polysim.errors import PolysimError  # noqa: E402
 from polysim.io import prepare_cloud, save_ply  # noqa: E402
-from polysim.metrics import volume_iou  # noqa: E402
-from polysim.normals import estimate_normals, orient_normals  # noqa: E402
+from polysim.evaluation.metrics import volume_iou  # noqa: E402
+from polysim.io.normals import estimate_normals, orient_normals  # noqa: E402
 from polysim.pipeline import Config  # noqa: E402
-from polysim.polytope import Polytope  # noqa: E402
-from polysim.shapes import TestSolid, get_solid, sample_surface  # noqa: E402
+from polysim.geometry.polytope import Polytope  # noqa: E402
+from polysim.evaluation.shapes import TestSolid, get_solid, sample_surface  # noqa: E402
 
 N = 10_000
 BRACKET = get_solid("l_bracket")
@@ -63,6 +63,7 @@ def test_thirty_percent_uniform_outliers_in_a_file_without_normals(tmp_path):
     correct(polysim.reconstruct(path), BRACKET)
 
 
+@pytest.mark.slow
 def test_one_face_ten_times_denser(bracket_scan):
     extra = sample_surface(BRACKET, 10 * N, noise=0.003, random_state=1)
     face = np.bincount(extra.plane_labels[extra.plane_labels >= 0]).argmax()
@@ -104,6 +105,7 @@ def test_two_parallel_planes_two_thousandths_of_the_diagonal_apart():
         correct(polysim.reconstruct(sample_surface(solid, N, noise=0.002, random_state=0)), solid, 0.99, {1, 2})
 
 
+@pytest.mark.slow
 def test_lidar_building_without_floor_and_with_sparse_walls(tmp_path):
     """No floor points, walls at 20% density, no normals: both parts are found; the open bottom
     is closed at the points' own bounding box (a facet on the clipping box, ``Config.margin``
@@ -121,6 +123,7 @@ def test_lidar_building_without_floor_and_with_sparse_walls(tmp_path):
 
 
 # ----------------------------------------------------------------------------- clear errors
+@pytest.mark.slow
 def test_plate_one_percent_as_thick_as_wide():
     """1 × 1 × 0.01 at 10k points (1.5 point spacings thick). Today: a clear error ("no convex
     part fits the points") with the true normals and with estimated ones; never a wrong part."""

@@ -18,10 +18,17 @@ from pathlib import Path
 import pytest
 
 from polysim.io import save_ply
-from polysim.shapes import get_solid, sample_surface
+from polysim.evaluation.shapes import get_solid, sample_surface
 
 ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
 TIMEOUT = 120
+
+
+def _foreground_signals() -> None:
+    """Children get SIGINT's default action, as a terminal's foreground job has: a suite started in
+    the background (``pytest &`` in a script) hands its children SIGINT ignored, and Python then
+    installs no KeyboardInterrupt handler, so a Ctrl-C test would test nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +44,8 @@ def _polysim(*args) -> list[str]:
 
 def _interrupt(command: list[str], sig: int, marker: str = "[structure]") -> tuple[int, str]:
     """Run ``command``, send ``sig`` when ``marker`` appears on its stderr; (exit code, stderr)."""
-    proc = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV,
+                            preexec_fn=_foreground_signals)
     seen = []
     deadline = time.monotonic() + TIMEOUT
     for line in proc.stderr:
@@ -57,6 +65,7 @@ def _visible_files(folder: Path) -> list[Path]:
     return [p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".")] if folder.exists() else []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_killed_run_leaves_no_output_and_the_next_run_succeeds(scan, tmp_path, sig):
     out = tmp_path / "out"
@@ -76,6 +85,7 @@ def test_killed_run_leaves_no_output_and_the_next_run_succeeds(scan, tmp_path, s
     assert {p.suffix for p in _visible_files(out)} >= {".json", ".xml", ".urdf", ".glb", ".obj"}
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_with_one_line_and_no_traceback(scan, tmp_path):
     out = tmp_path / "out"
     code, err = _interrupt(_polysim("reconstruct", scan, "-o", out, "--no-preview"), signal.SIGINT)
@@ -98,13 +108,15 @@ atomic_write(sys.argv[1], b"new" * 4_000_000)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("module", ["polysim.io", "exporters.files"])
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["KILL", "TERM", "INT"])
 def test_a_write_killed_before_its_rename_keeps_the_old_file(tmp_path, module, sig):
     target = tmp_path / "model.xml"
     target.write_text("old")
     proc = subprocess.Popen([sys.executable, "-c", WRITER.format(module=module), str(target)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            preexec_fn=_foreground_signals)
     assert proc.stdout.readline().strip() == "written"
     proc.send_signal(sig)
     proc.communicate(timeout=TIMEOUT)
@@ -115,6 +127,7 @@ def test_a_write_killed_before_its_rename_keeps_the_old_file(tmp_path, module, s
         assert litter == []
 
 
+@pytest.mark.slow
 def test_time_limit_returns_the_best_so_far_with_a_warning(scan, tmp_path):
     out = tmp_path / "out"
     run = subprocess.run(_polysim("reconstruct", scan, "-o", out, "--no-preview", "--formats", "none",

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from polysim.errors import PolysimError
-from polysim.polytope import Polytope, union_manifold
-from polysim.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
+from polysim.geometry.polytope import Polytope, union_manifold
+from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
 
 ALL = sorted(SOLIDS)
 
@@ -16,6 +16,7 @@ def inside_union(solid: TestSolid, pts: np.ndarray, tol: float = 0.0) -> np.ndar
     return np.max(np.stack([p.signed_distance(pts) for p in solid.parts], axis=1), axis=1) > tol
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ALL)
 def test_union_is_closed_and_volume_agrees_with_monte_carlo(name):
     solid = get_solid(name)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from polysim.errors import PolysimError
-from polysim.volume import TargetVolume, VolumeConfig, build_target_volume, grid_for, wall_thickness
+from polysim.stages.volume import TargetVolume, VolumeConfig, build_target_volume, grid_for, wall_thickness
 
 BOXES = [(np.array([0.0, 0, 0]), np.array([4.0, 1, 2])), (np.array([0.0, 0, 0]), np.array([1.0, 3, 2]))]
 
@@ -35,6 +35,7 @@ def samples():
     return _union_samples(12000, np.random.default_rng(1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("surface", ["points", "poisson"])
 def test_volume_classifies_inside_and_outside(samples, surface):
     pts, nrm = samples
@@ -82,13 +83,14 @@ def test_bad_configuration_and_input_raise_polysim_error():
 
 
 def _plate(thickness: float, n: int = 10000):
-    from polysim.polytope import Polytope
-    from polysim.shapes import TestSolid, sample_surface
+    from polysim.geometry.polytope import Polytope
+    from polysim.evaluation.shapes import TestSolid, sample_surface
 
     plate = TestSolid("plate", (Polytope.box([0, 0, 0], [1, 1, thickness]),))
     return sample_surface(plate, n, random_state=0)
 
 
+@pytest.mark.slow
 def test_thin_plate_gets_a_grid_fine_enough_to_hold_it():
     """1 x 1 x 0.01 (the plate of tests/test_reliability_clouds.py): the default step (0.012 of the
     diagonal, 1.7 plate thicknesses) left one node layer in the plate and read 3.7x its volume

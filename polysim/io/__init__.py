@@ -7,7 +7,7 @@ formats (finite rows, at least 4 points, a valid normals mode) and the normals p
 
 Normals policy (``normals=``):
     ``"auto"`` (default): file normals are kept if they agree with the outward orientation computed
-    by ``polysim.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
+    by ``polysim.io.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
     confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
     (PolyFit/abspy/CGAL files often store unoriented normals: ``cube.pwn``, ``test_points.vg``).
     Missing (or zero-length) normals are estimated by PCA and oriented.
@@ -29,15 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cloud import PointCloud
-from ..errors import PolysimError
-from ..normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
-from ._common import RawCloud, RawMesh, atomic_write, fail
-from .mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
-from .npy import read_npy, read_npz
-from .ply import read_ply, save_ply
-from .vg import read_bvg, read_vg
-from .xyz import read_xyz
+from polysim.geometry.cloud import PointCloud
+from polysim.errors import PolysimError
+from polysim.io.normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
+from polysim.io._common import RawCloud, RawMesh, atomic_write, fail
+from polysim.io.mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
+from polysim.io.npy import read_npy, read_npz
+from polysim.io.ply import read_ply, save_ply
+from polysim.io.vg import read_bvg, read_vg
+from polysim.io.xyz import read_xyz
 
 __all__ = ["load", "prepare_cloud", "check_solid_extent", "save_ply", "sample_mesh", "atomic_write", "READERS",
            "NORMAL_MODES", "KEEP_AGREEMENT"]
@@ -59,6 +59,8 @@ MAX_MESH_COORDINATE = 1e150
 #: A cloud whose extent across its thinnest principal axis is below this fraction of its largest
 #: extent is flat (or collinear): it bounds no volume. Float32 files of a rotated plane reach ~1e-7.
 FLAT_TOLERANCE = 1e-6
+#: Points closer than this fraction of the cloud's (1-99 percentile) extent are one point (duplicates).
+DUPLICATE_TOLERANCE = 1e-7
 
 
 def load(
@@ -68,6 +70,7 @@ def load(
     random_state: int | np.random.Generator | None = 0,
     normals: str = "auto",
     k: int = 16,
+    config: NormalConfig | None = None,
 ) -> PointCloud:
     """Read a point cloud or mesh file into a ``PointCloud`` named after the file stem.
 
@@ -77,6 +80,7 @@ def load(
         random_state: seed or Generator for mesh sampling; the same seed gives the same cloud.
         normals: normals policy, one of ``NORMAL_MODES`` (see the module docstring).
         k: neighbours for normal estimation and orientation (count).
+        config: every setting of normal estimation and orientation (default ``NormalConfig(k=k)``).
     Raises:
         PolysimError: for every bad input, with a one-line message naming the file and the problem.
     """
@@ -90,7 +94,7 @@ def load(
         raw = _sample(path, raw, n_samples, random_state, meta)
         mode = "keep" if normals == "auto" else normals  # the (volume-oriented) winding is trusted
     points, file_normals, labels = _valid_rows(path, raw)
-    oriented, how = _normals(points, file_normals, mode, k)
+    oriented, how = _normals(points, file_normals, mode, config or NormalConfig(k=k))
     meta["normals"] = how
     equations = None
     if raw.plane_params is not None:
@@ -99,7 +103,8 @@ def load(
     return PointCloud(points, oriented, labels, equations, path.stem, meta)
 
 
-def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16) -> PointCloud:
+def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16,
+                  config: NormalConfig | None = None) -> PointCloud:
     """An in-memory cloud checked and oriented exactly as ``load`` treats a file's points.
 
     The same checks (finite rows, at least 4 points, not coincident, collinear or flat) and the same
@@ -110,7 +115,7 @@ def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16) -> P
     if normals not in NORMAL_MODES:
         raise PolysimError(f"{cloud.name}: unknown normals mode {normals!r}; valid: {', '.join(NORMAL_MODES)}")
     points, file_normals, labels = _valid_rows(cloud.name, RawCloud(cloud.points, cloud.normals, cloud.plane_labels))
-    oriented, how = _normals(points, file_normals, normals, k)
+    oriented, how = _normals(points, file_normals, normals, config or NormalConfig(k=k))
     return PointCloud(points, oriented, labels, cloud.plane_equations, cloud.name, {**cloud.meta, "normals": how})
 
 
@@ -210,12 +215,47 @@ def _valid_rows(path: Path | str, raw: RawCloud) -> tuple[np.ndarray, np.ndarray
     if extent == 0.0:
         raise fail(path, f"all {len(points)} points coincide")
     check_solid_extent(path, points)
-    return points, raw.normals, raw.plane_labels
+    keep = first_of_duplicates(points)
+    if keep is None:
+        return points, raw.normals, raw.plane_labels
+    pick = (lambda a: None if a is None else np.asarray(a)[keep])
+    return points[keep], pick(raw.normals), pick(raw.plane_labels)
 
 
-def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str, k: int) -> tuple[np.ndarray, str]:
+def first_of_duplicates(points: np.ndarray) -> np.ndarray | None:
+    """Indices (in input order) of the points left when each group of points closer than
+    ``DUPLICATE_TOLERANCE`` of the cloud's extent keeps only its first; None when there are none.
+
+    Repeated points (merged scans, exported twice) carry no geometry but halve every spacing
+    estimate and so every threshold derived from it. The extent is the 1-99 percentile range, so a
+    far outlier does not widen it; points beyond a million extents away are left alone. Sorting
+    voxel cells collapses points that share one; a pair search within one cell size then catches
+    pairs split by a cell boundary (at most 26 per point), dropping the later point of each.
+    """
+    from scipy.spatial import cKDTree
+
+    lo, hi = np.percentile(points, [1.0, 99.0], axis=0)
+    scale = float(np.max(hi - lo))
+    if not scale > 0.0:
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        unit = (points - (0.5 * lo + 0.5 * hi)) / scale
+    near = np.flatnonzero(np.all(np.abs(unit) < 1e6, axis=1))
+    cells = np.floor(unit[near] / DUPLICATE_TOLERANCE).astype(np.int64)
+    order = np.lexsort(cells.T[::-1])  # stable: the first of equal cells comes first
+    same = np.all(cells[order[1:]] == cells[order[:-1]], axis=1)
+    first = np.sort(order[np.r_[True, ~same]])
+    pairs = cKDTree(unit[near[first]]).query_pairs(DUPLICATE_TOLERANCE, output_type="ndarray")
+    drop = near[np.setdiff1d(np.arange(len(near)), first)]
+    drop = np.concatenate([drop, near[first[np.unique(pairs.max(axis=1))]]]) if len(pairs) else drop
+    if not len(drop):
+        return None
+    return np.setdiff1d(np.arange(len(points)), drop)
+
+
+def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
+             config: NormalConfig) -> tuple[np.ndarray, str]:
     """Unit outward normals per the policy in the module docstring, and what was done."""
-    config = NormalConfig(k=k)
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from ..errors import PolysimError
-from ._common import RawMesh, fail
+from polysim.errors import PolysimError
+from polysim.io._common import RawMesh, fail
 
 #: Meshes with fewer triangles get the exact winding number (the fast one is slower on them).
 EXACT_WINDING_FACES = 2000
@@ -303,7 +303,7 @@ def is_watertight(faces: np.ndarray) -> bool:
 
 def load_mesh_solid(path: str | Path, config: SolidConfig | None = None) -> MeshSolid:
     """Read a mesh file and return its solid; a clear one-line error when the file is not a mesh."""
-    from . import check_mesh, read_raw
+    from polysim.io import check_mesh, read_raw
 
     raw = read_raw(path)
     if not isinstance(raw, RawMesh):

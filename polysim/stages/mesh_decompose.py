@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from ..errors import PolysimError
-from ..io.mesh_solid import MeshSolid
-from ..polytope import merge_planes
+from polysim.errors import PolysimError
+from polysim.geometry.polytope import merge_planes
+from polysim.io.mesh_solid import MeshSolid
 
 #: Surface points this close to a cut plane (fraction of the diagonal) go to their solid's side.
 ON_PLANE = 1e-6
