@@ -50,7 +50,7 @@ class DecomposeConfig:
     max_parts: int | None = None
     axis_cuts: int = 7
     plane_cuts: int = 12
-    score_points: int = 3000
+    score_points: int = 1500
     merge: bool = True
 
     def __post_init__(self) -> None:
@@ -168,8 +168,12 @@ class _Decomposer:
         shape = np.array(solid.inside.shape)
         self.shape = shape
         self.inside_flat = solid.inside.reshape(-1)
+        # over-reach is judged on the cells that could matter: farther than a quarter of the
+        # tolerance beyond a cell's slack, on every other cell along each axis
+        coarse = np.zeros(solid.inside.shape, dtype=bool)
+        coarse[::2, ::2, ::2] = True
         dist = solid.outside_distance.reshape(-1)
-        far = np.flatnonzero(dist > solid.spacing)
+        far = np.flatnonzero((dist > solid.spacing + 0.25 * self.tol) & coarse.reshape(-1))
         far = far[np.argsort(-dist[far], kind="stable")]
         self.far_centres = self.centres(far)
         self.far_distance = dist[far].astype(np.float64)
@@ -177,10 +181,13 @@ class _Decomposer:
     def centres(self, flat: np.ndarray) -> np.ndarray:
         return self.solid.cell_centres(np.column_stack(np.unravel_index(flat, tuple(self.shape))))
 
-    def hull_of(self, piece: _Piece) -> Hull:
-        """The piece's part and its error against the solid."""
+    def hull_of(self, piece: _Piece, points: np.ndarray | None = None, stride: int = 1) -> Hull:
+        """The piece's part and its error against the solid: the hull of ``points`` (default: the
+        piece's surface and section points), judged on every ``stride``-th surface point."""
         s = self.solid
-        pts = np.vstack([piece.surface, piece.section]) if len(piece.section) else piece.surface
+        pts = points
+        if pts is None:
+            pts = np.vstack([piece.surface, piece.section]) if len(piece.section) else piece.surface
         if len(pts) < 4:
             pts = np.vstack([pts, self.centres(piece.cells)])
         chosen, cost = fit_hull(pts, self.config.max_hull_vertices, 0.1 * self.tol)
@@ -203,15 +210,15 @@ class _Decomposer:
         # under-reach: the piece's surface points outside the hull
         worst = None if over == 0.0 else worst
         under = depth = 0.0
-        if len(piece.surface):
-            signed = piece.surface @ planes[:, :3].T - planes[:, 3]
-            miss = signed.max(axis=1)  # > 0: outside the hull
+        surface, boundary = piece.surface[::stride], piece.boundary[::stride]
+        if len(surface):
+            miss = (surface @ planes[:, :3].T - planes[:, 3]).max(axis=1)  # > 0: outside the hull
             if miss.max() > max(over, 0.0):
-                under, worst = float(miss.max()), piece.surface[int(np.argmax(miss))]
+                under, worst = float(miss.max()), surface[int(np.argmax(miss))]
             # concavity: boundary points deep inside the hull mean the piece is not convex there
-            inner = np.where(piece.boundary, -miss, 0.0)
+            inner = np.where(boundary, -miss, 0.0)
             if inner.max() > max(over, under):
-                depth, worst = float(inner.max()), piece.surface[int(np.argmax(inner))]
+                depth, worst = float(inner.max()), surface[int(np.argmax(inner))]
         return Hull(verts, faces, planes, max(over, under, depth), cost, volume, worst)
 
     def _surface_side(self, surface: np.ndarray, outward: np.ndarray, normal: np.ndarray, offset: float):
@@ -349,7 +356,9 @@ class _Decomposer:
                            np.concatenate([a.boundary, b.boundary]),
                            np.vstack([a.section, b.section]),
                            np.concatenate([a.cells, b.cells]))
-            joint.hull = self.hull_of(joint)
+            # screened on the hull of the two parts' vertices and a subsample; exact once merged
+            stride = max(1, len(joint.surface) // self.config.score_points)
+            joint.hull = self.hull_of(joint, np.vstack([a.hull.vertices, b.hull.vertices]), stride)
             if joint.hull.error <= self.tol:
                 joints[(i, j)] = joint
 
@@ -360,8 +369,11 @@ class _Decomposer:
         next_key = len(pieces)
         while joints:
             (i, j), joint = min(joints.items(), key=lambda kv: (kv[1].hull.error, kv[0]))
-            del alive[i], alive[j]
             joints = {k: v for k, v in joints.items() if not set(k) & {i, j}}
+            joint.hull = self.hull_of(joint)
+            if joint.hull.error > self.tol:  # the screen was optimistic: keep the two parts
+                continue
+            del alive[i], alive[j]
             alive[next_key] = joint
             box[next_key] = (joint.hull.vertices.min(0), joint.hull.vertices.max(0))
             for k in sorted(alive):
