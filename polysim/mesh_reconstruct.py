@@ -27,8 +27,10 @@ def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
     hi = np.minimum(np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing).astype(int),
                     np.array(solid.inside.shape) - 1)
     idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
-    cen = solid.cell_centres(idx)
-    inside = (cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0
+    inside = np.zeros(len(idx), dtype=bool)
+    for start in range(0, len(idx), 65536):  # blocks bound memory
+        cen = solid.cell_centres(idx[start:start + 65536])
+        inside[start:start + 65536] = (cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0
     if not inside.any():
         return 1.0
     return float(solid.inside[tuple(idx[inside].T)].mean())
