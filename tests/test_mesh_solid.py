@@ -63,6 +63,7 @@ def test_hull_budgets_are_never_exceeded(vertices, parts, shape):
     for hull in result.hulls:
         assert len(hull.vertices) <= vertices
         assert len(hull.faces) <= MAX_HULL_FACES
+        assert len(hull.planes) <= 64  # polygon faces, the default max_hull_faces
         assert np.all(hull.vertices @ hull.planes[:, :3].T - hull.planes[:, 3] <= 1e-9 * solid.diagonal)
     if parts == 1 and shape == "torus":  # one part cannot follow a torus: the budget bound, and says so
         assert "max_parts" in result.info["bound"]
@@ -75,13 +76,17 @@ def test_tray_stays_five_boxes(data_dir):
     assert mesh_volume_iou([p.vertices for p in rec.polytopes], solid) >= 0.98
 
 
-def test_curved_icosphere_reaches_iou_0_9(tmp_path):
+def test_curved_icosphere_reaches_iou_0_9_and_passes_the_quick_check(tmp_path):
+    from polysim.checks import quick_check
+
     path = tmp_path / "ball.stl"
     trimesh.creation.icosphere(3).export(path)
     rec = reconstruct(path)
     solid = load_mesh_solid(path)
     assert mesh_volume_iou([p.vertices for p in rec.polytopes], solid) >= 0.9
     assert all(len(p.vertices) <= 64 for p in rec.polytopes)
+    report = quick_check(rec.meshes())
+    assert all(not p.failures for p in report.parts), [p.failures for p in report.parts]
 
 
 @pytest.mark.slow

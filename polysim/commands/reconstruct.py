@@ -232,8 +232,9 @@ def summary(result, input_path, check=None) -> str:
                     f"fit min {min(scores):.3f} mean {sum(scores) / len(scores):.3f}")
         lines.append(f"  mesh     tolerance {cfg.tolerance:g}, largest part error {mesh['error']:.4f} of the diagonal; "
                      f"bound by {', '.join(mesh['bound'])}"
-                     + (f" ({mesh['budget_bound_hulls']} hull(s) at {cfg.max_hull_vertices} vertices, costing up to "
-                        f"{mesh['budget_cost']:.4f} of the diagonal)" if mesh["budget_bound_hulls"] else ""))
+                     + (f" ({mesh['budget_bound_hulls']} hull(s) at their budget of {cfg.max_hull_vertices} vertices / "
+                        f"{cfg.max_hull_faces} faces, costing up to {mesh['budget_cost']:.4f} of the diagonal)"
+                        if mesh["budget_bound_hulls"] else ""))
     if result.info.get("time_limit_reached"):
         lines.append(f"  warning  time limit reached ({result.config.time_limit:g} s): best result so far")
     if check is not None:

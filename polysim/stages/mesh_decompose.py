@@ -38,6 +38,8 @@ class DecomposeConfig:
         tolerance: largest distance a part may reach outside the solid, or a surface point may
             lie outside its part (fraction of the bounding-box diagonal); smaller gives more parts.
         max_hull_vertices: vertices per part at most (count); 64 is PhysX's GPU limit.
+        max_hull_faces: polygon faces (coplanar triangles merged) per part at most (count, at
+            most 255); 64 matches the quick physics check's budget.
         max_parts: parts at most (count), None for no limit.
         axis_cuts: axis-aligned cut positions tried per axis at each split (count).
         plane_cuts: the mesh's own planes tried at each split, largest first (count).
@@ -47,6 +49,7 @@ class DecomposeConfig:
 
     tolerance: float = 0.02
     max_hull_vertices: int = 64
+    max_hull_faces: int = 64
     max_parts: int | None = None
     axis_cuts: int = 7
     plane_cuts: int = 12
@@ -58,6 +61,8 @@ class DecomposeConfig:
             raise PolysimError(f"config: tolerance must be a fraction of the diagonal in (0, 1), got {self.tolerance!r}")
         if not (isinstance(self.max_hull_vertices, int) and self.max_hull_vertices >= 4):
             raise PolysimError(f"config: max_hull_vertices must be an integer >= 4, got {self.max_hull_vertices!r}")
+        if not (isinstance(self.max_hull_faces, int) and 4 <= self.max_hull_faces <= MAX_HULL_FACES):
+            raise PolysimError(f"config: max_hull_faces must be an integer in [4, {MAX_HULL_FACES}], got {self.max_hull_faces!r}")
         if self.max_parts is not None and not (isinstance(self.max_parts, int) and self.max_parts >= 1):
             raise PolysimError(f"config: max_parts must be a positive integer or None, got {self.max_parts!r}")
 
@@ -97,15 +102,16 @@ class Decomposition:
     info: dict = field(default_factory=dict)
 
 
-def fit_hull(points: np.ndarray, max_vertices: int, stop: float) -> tuple[np.ndarray, float]:
+def fit_hull(points: np.ndarray, max_vertices: int, stop: float,
+             max_faces: int = MAX_HULL_FACES) -> tuple[np.ndarray, float]:
     """(vertex rows of ``points``, cost): the convex hull of ``points`` with at most ``max_vertices``
-    vertices, chosen greedily (farthest outside first) until every point is within ``stop`` of it;
-    ``cost`` is the largest distance of a point outside the chosen hull (input units)."""
+    vertices and ``max_faces`` polygons, vertices chosen greedily (farthest outside first) until
+    every point is within ``stop`` of it; ``cost`` is the largest distance of a point outside the
+    chosen hull (input units)."""
     hull = ConvexHull(points)
     cand = points[hull.vertices]
-    limit = min(max_vertices, (MAX_HULL_FACES + 4) // 2)
-    if len(cand) <= limit and stop <= 0.0:
-        return cand, 0.0
+    diag = float(np.linalg.norm(np.ptp(cand, axis=0)))
+    limit = min(max_vertices, (MAX_HULL_FACES + 4) // 2)  # triangles 2V - 4 stay within 255 too
     start = [int(np.argmin(cand[:, 0])), int(np.argmax(cand[:, 0]))]
     line = cand[start[1]] - cand[start[0]]
     off = np.linalg.norm(np.cross(cand - cand[start[0]], line), axis=1)
@@ -113,13 +119,22 @@ def fit_hull(points: np.ndarray, max_vertices: int, stop: float) -> tuple[np.nda
     normal = np.cross(cand[start[1]] - cand[start[0]], cand[start[2]] - cand[start[0]])
     start.append(int(np.argmax(np.abs((cand - cand[start[0]]) @ normal))))
     chosen = list(dict.fromkeys(start))
-    cost = np.inf
+    previous, single = None, False
     while True:
         try:
             h = ConvexHull(cand[chosen])
         except QhullError:  # degenerate seed: fall back to the full hull's first vertices
-            chosen = list(range(min(limit, len(cand))))
+            chosen = list(range(min(limit, len(cand), 4)))
             h = ConvexHull(cand[chosen])
+        planes = h.equations.copy()
+        planes[:, 3] *= -1.0
+        if previous is not None and len(merge_planes(planes, diag)) > min(max_faces, MAX_HULL_FACES):
+            chosen = previous  # the face budget binds: back to the last hull within it, then one at a time
+            if single:
+                break
+            single = True
+            continue
+        previous = list(chosen)
         dist = cand @ h.equations[:, :3].T + h.equations[:, 3]
         far = dist.max(axis=1)
         cost = max(float(far.max()), 0.0)
@@ -130,7 +145,9 @@ def fit_hull(points: np.ndarray, max_vertices: int, stop: float) -> tuple[np.nda
         owner = np.argmax(dist, axis=0)
         best = np.unique(owner[dist[owner, np.arange(dist.shape[1])] > stop])
         best = best[np.argsort(-far[best], kind="stable")]
-        chosen.extend(best[: max(1, (limit - len(chosen)) // 4)].tolist())
+        chosen.extend(best[: 1 if single else max(1, (limit - len(chosen)) // 4)].tolist())
+    h = ConvexHull(cand[chosen])
+    cost = max(float((cand @ h.equations[:, :3].T + h.equations[:, 3]).max()), 0.0)
     return cand[sorted(chosen)], cost
 
 
@@ -190,7 +207,7 @@ class _Decomposer:
             pts = np.vstack([piece.surface, piece.section]) if len(piece.section) else piece.surface
         if len(pts) < 4:
             pts = np.vstack([pts, self.centres(piece.cells)])
-        chosen, cost = fit_hull(pts, self.config.max_hull_vertices, 0.1 * self.tol)
+        chosen, cost = fit_hull(pts, self.config.max_hull_vertices, 0.1 * self.tol, self.config.max_hull_faces)
         verts, faces, planes, volume = _hull_mesh(chosen, s.diagonal)
         # over-reach: cells outside the solid but inside the hull, by their distance to the solid;
         # the far cells are sorted farthest first, so the first chunk with a hit holds the maximum
@@ -334,9 +351,12 @@ class _Decomposer:
         budget = max(h.budget_cost for h in hulls) / self.solid.diagonal
         bounds = [bound] if bound != "tolerance" or error <= self.config.tolerance else ["resolution"]
         limit = min(self.config.max_hull_vertices, (MAX_HULL_FACES + 4) // 2)
-        budget_bound = sum(1 for h in hulls if len(h.vertices) >= limit and h.budget_cost > 0.1 * self.tol)
-        if budget_bound:
+        bound_hulls = [h for h in hulls if h.budget_cost > 0.1 * self.tol]
+        budget_bound = len(bound_hulls)
+        if any(len(h.vertices) >= limit for h in bound_hulls):
             bounds.append("max_hull_vertices")
+        if any(len(h.vertices) < limit for h in bound_hulls):
+            bounds.append("max_hull_faces")
         return Decomposition(hulls, {"bound": bounds, "error": error, "budget_cost": budget,
                                      "budget_bound_hulls": budget_bound, "parts": len(hulls)})
 
