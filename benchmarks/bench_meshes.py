@@ -52,7 +52,8 @@ if tool == "polysim":
     from polysim.stages.mesh_decompose import DecomposeConfig
     rec = reconstruct(path, Config(mesh=DecomposeConfig(tolerance=tol)))
     hulls = [p.vertices for p in rec.polytopes]
-    info = {k: v for k, v in rec.info["mesh"].items() if isinstance(v, (int, float, str, bool, list))}
+    info = {k: v for k, v in rec.info.get("mesh", {"path": "planes"}).items()
+            if isinstance(v, (int, float, str, bool, list))}  # closed flat-faced meshes: the plane pipeline
 else:
     import trimesh
     from benchmarks.peers import run_coacd
