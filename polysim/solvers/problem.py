@@ -92,6 +92,15 @@ class Solver:
         return self.solve(problem, settings, rng, progress, deadline)
 
 
+def object_target(structured, extra: tuple[np.ndarray, np.ndarray] | None, volume: VolumeConfig,
+                  diagonal: float) -> TargetVolume:
+    """The whole object's target volume: from the structured cloud and ``extra`` oriented samples
+    (``projected_inliers``)."""
+    pts, nrm = structured.points, structured.normals
+    more = (pts, nrm) if extra is None else (np.vstack([pts, extra[0]]), np.vstack([nrm, extra[1]]))
+    return build_target_volume(*more, volume, scale=diagonal)
+
+
 def build_problems(structured, planes: np.ndarray, groups: Iterable[tuple[int, np.ndarray, np.ndarray]],
                    volume: VolumeConfig, margin: float, diagonal: float,
                    extra: tuple[np.ndarray, np.ndarray] | None = None) -> list[ClusterProblem]:
@@ -105,10 +114,7 @@ def build_problems(structured, planes: np.ndarray, groups: Iterable[tuple[int, n
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     grow = margin * diagonal
     bounds = np.stack([lo - grow, hi + grow])
-    shared = None
-    if volume.source == "object":
-        more = (pts, nrm) if extra is None else (np.vstack([pts, extra[0]]), np.vstack([nrm, extra[1]]))
-        shared = build_target_volume(*more, volume, scale=diagonal)
+    shared = object_target(structured, extra, volume, diagonal) if volume.source == "object" else None
     problems = []
     for index, mask, plane_ids in groups:
         if not mask.any() or len(plane_ids) == 0:
