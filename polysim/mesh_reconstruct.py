@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from polysim.checks.fidelity import measure
 from polysim.errors import PolysimError
 from polysim.geometry.cloud import PointCloud
 from polysim.io.mesh_solid import MeshSolid, load_mesh_solid
@@ -53,7 +54,10 @@ def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
         raise PolysimError(f"{path}: no convex part fits the mesh")
     parts = [Part(planes=h.planes, vertices=h.vertices, faces=h.faces, score=inside_fraction(solid, h), cluster=i)
              for i, h in enumerate(result.hulls)]
-    cloud = PointCloud(solid.surface, solid.surface_normals, name=solid.name, meta={"source": "mesh"})
+    cloud = PointCloud(solid.surface, solid.surface_normals, name=solid.name,
+                       meta={"source": "mesh", "mesh_vertices": solid.vertices, "mesh_faces": solid.faces})
+    with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid
+        fidelity = measure([p.mesh() for p in parts], cloud)
     planes = Planes(np.asarray(solid.planes), np.full(len(solid.surface), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
     scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}
@@ -61,4 +65,5 @@ def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
         polytopes=parts, planes=planes, clusters=clusters, structured=None, timings=dict(progress.timings),
         config=config, cloud=cloud, name=solid.name, units="input", diagonal=float(solid.diagonal),
         info={"time_limit_reached": False, "downsample": {"downsampled": False}, "mesh": {**scalars, **result.info}},
+        fidelity=fidelity,
     )
