@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from polysim.errors import PolysimError
 from polysim.io._common import RawMesh, fail
 
 #: Meshes with fewer triangles get the exact winding number (the fast one is slower on them).
@@ -330,5 +329,4 @@ def is_mesh_file(path: str | Path) -> bool:
     return False
 
 
-__all__ = ["SolidConfig", "MeshSolid", "mesh_solid", "load_mesh_solid", "winding_number", "is_mesh_file",
-           "PolysimError"]
+__all__ = ["SolidConfig", "MeshSolid", "mesh_solid", "load_mesh_solid", "winding_number", "is_mesh_file"]
