@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import trimesh
 
 from polysim.checks.fidelity import measure
 from polysim.errors import PolysimError
@@ -37,11 +38,11 @@ def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
     return float(solid.inside[tuple(idx[inside].T)].mean())
 
 
-def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
-    """The :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its Config), or None
-    for a closed flat-faced mesh: the plane pipeline recovers those exactly from their samples
-    (its fitted planes are the faces), so the caller samples it into a cloud instead."""
-    from polysim.pipeline import Part, Reconstruction
+def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress) -> dict | None:
+    """The fields of the :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its
+    Config; ``parts``: (planes, vertices, faces, score, cluster) per part), or None for a closed
+    flat-faced mesh: the plane pipeline recovers those exactly from their samples (its fitted
+    planes are the faces), so the caller samples it into a cloud instead."""
 
     settings = config.mesh
     with progress.stage("load"):
@@ -52,18 +53,17 @@ def reconstruct_mesh(path: str | os.PathLike, config, progress: Progress):
         result = decompose(solid, settings)
     if not result.hulls:
         raise PolysimError(f"{path}: no convex part fits the mesh")
-    parts = [Part(planes=h.planes, vertices=h.vertices, faces=h.faces, score=inside_fraction(solid, h), cluster=i)
-             for i, h in enumerate(result.hulls)]
+    parts = [(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(result.hulls)]
     cloud = PointCloud(solid.surface, solid.surface_normals, name=solid.name,
                        meta={"source": "mesh", "mesh_vertices": solid.vertices, "mesh_faces": solid.faces})
     with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid
-        fidelity = measure([p.mesh() for p in parts], cloud)
+        fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], cloud)
     planes = Planes(np.asarray(solid.planes), np.full(len(solid.surface), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
     scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}
-    return Reconstruction(
-        polytopes=parts, planes=planes, clusters=clusters, structured=None, timings=dict(progress.timings),
-        config=config, cloud=cloud, name=solid.name, units="input", diagonal=float(solid.diagonal),
+    return dict(
+        parts=parts, planes=planes, clusters=clusters, structured=None, timings=dict(progress.timings),
+        cloud=cloud, name=solid.name, units="input", diagonal=float(solid.diagonal),
         info={"time_limit_reached": False, "downsample": {"downsampled": False}, "mesh": {**scalars, **result.info}},
         fidelity=fidelity,
     )

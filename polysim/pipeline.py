@@ -169,11 +169,12 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
     if isinstance(cloud_or_path, (str, os.PathLike)) and is_mesh_file(cloud_or_path):
-        from polysim.mesh_reconstruct import reconstruct_mesh  # imports the pipeline's Part
+        from polysim.mesh_reconstruct import reconstruct_mesh
 
-        solid = reconstruct_mesh(cloud_or_path, config, progress)
-        if solid is not None:
-            return solid
+        fields = reconstruct_mesh(cloud_or_path, config, progress)
+        if fields is not None:
+            parts = [Part(*p) for p in fields.pop("parts")]
+            return Reconstruction(polytopes=parts, config=config, **fields)
     solver = SOLVERS[config.solver]
     rng = np.random.default_rng(seed if solver.seeded else 0)
     with progress.stage("load"):
