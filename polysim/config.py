@@ -18,6 +18,7 @@ from polysim.solvers.exact import ExactConfig
 from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES
 from polysim.stages.clustering import ClusterConfig
 from polysim.stages.filter import FilterConfig
+from polysim.stages.mesh_decompose import DecomposeConfig
 from polysim.stages.planes import PlaneConfig
 from polysim.stages.structure import StructureConfig
 from polysim.stages.volume import VolumeConfig
@@ -30,7 +31,7 @@ SCOPES = ("object", "cluster", "auto")
 SECTIONS: dict[str, type] = {
     "planes": PlaneConfig, "structure": StructureConfig, "clustering": ClusterConfig, "volume": VolumeConfig,
     "evolve": EvolveConfig, "exact": ExactConfig, "filter": FilterConfig, "downsample": DownsampleConfig,
-    "normals": NormalConfig,
+    "normals": NormalConfig, "mesh": DecomposeConfig,
 }
 
 
@@ -61,6 +62,8 @@ class Config:
             at least 1000; None never downsamples.
         downsample, normals: the settings of downsampling and of normal estimation/orientation
             when the input is read (``polysim.io``).
+        mesh: how mesh files are decomposed as solids (``polysim.stages.mesh_decompose``:
+            tolerance and hull budgets); point clouds never read it.
     """
 
     planes: PlaneConfig = field(default_factory=PlaneConfig)
@@ -78,6 +81,7 @@ class Config:
     max_object_planes: int = MAX_OBJECT_PLANES
     downsample: DownsampleConfig = field(default_factory=DownsampleConfig)
     normals: NormalConfig = field(default_factory=NormalConfig)
+    mesh: DecomposeConfig = field(default_factory=DecomposeConfig)
 
     def __post_init__(self) -> None:
         if self.max_points is not None and not (isinstance(self.max_points, int) and self.max_points >= 1000):

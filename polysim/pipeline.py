@@ -26,6 +26,7 @@ from polysim.geometry.frames import projected_inliers
 from polysim.geometry.vertices import checked_polytope
 from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
+from polysim.io.mesh_solid import is_mesh_file
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
 from polysim.solvers.problem import PolytopeCandidate, build_problems, object_target
@@ -154,7 +155,8 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
 
     Args:
         cloud_or_path: a PointCloud (outward normals, or none to estimate) or a file path
-            (point cloud or mesh; meshes are sampled).
+            (point cloud or mesh; a mesh is decomposed as the solid it bounds, ``config.mesh``,
+            except closed flat-faced meshes, which are sampled and fitted with planes).
         config: stage settings; defaults everywhere when None.
         seed: seeds the one Generator every random step draws from (same seed -> same result).
             Ignored by solvers that promise the same parts for any seed (``Solver.seeded`` False:
@@ -166,6 +168,13 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     """
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
+    if isinstance(cloud_or_path, (str, os.PathLike)) and is_mesh_file(cloud_or_path):
+        from polysim.mesh_reconstruct import reconstruct_mesh
+
+        fields = reconstruct_mesh(cloud_or_path, config, progress)
+        if fields is not None:
+            parts = [Part(*p) for p in fields.pop("parts")]
+            return Reconstruction(polytopes=parts, config=config, **fields)
     solver = SOLVERS[config.solver]
     rng = np.random.default_rng(seed if solver.seeded else 0)
     with progress.stage("load"):

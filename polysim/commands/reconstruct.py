@@ -46,6 +46,11 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="wall-clock budget of the polytope search; when it runs out the best result so "
                    "far is used, with a warning (a limited run depends on the machine's speed)")
+    p.add_argument("--tolerance", type=float, metavar="FRACTION",
+                   help="meshes: how far a part may stray from the mesh's solid, fraction of the diagonal "
+                   "(smaller: more parts, closer fit; default from the mesh config)")
+    p.add_argument("--max-hull-vertices", type=int, metavar="N", help="meshes: vertices per part at most (default 64)")
+    p.add_argument("--max-parts", type=int, metavar="N", help="meshes: parts at most (default unlimited)")
     p.add_argument("--formats", default=DEFAULT_FORMATS,
                    help=f"comma list of export formats ({DEFAULT_FORMATS}...), or 'none' (default {DEFAULT_FORMATS})")
     p.add_argument("--no-preview", action="store_true", help="do not render the preview PNG")
@@ -77,6 +82,8 @@ class ReconstructOptions:
         name: the model's name (None: the input file's stem).
         assets: how the parts become assets (units, mass, friction, package, visual...); a mesh
             input is its own visual unless ``assets.visual`` names another.
+        mesh: the mesh decomposition's settings given on the command line (``tolerance``,
+            ``max_hull_vertices``, ``max_parts``), applied over the config's.
     """
 
     seed: int = 0
@@ -92,6 +99,7 @@ class ReconstructOptions:
     overwrite: bool = False
     name: str | None = None
     assets: ExportOptions = ExportOptions()
+    mesh: tuple[tuple[str, float | int], ...] = ()
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "ReconstructOptions":
@@ -99,7 +107,9 @@ class ReconstructOptions:
                    time_limit=args.time_limit, formats=parse_formats(args.formats), preview=not args.no_preview,
                    check=not args.no_check, timings=args.timings, quiet=args.quiet,
                    overwrite=getattr(args, "overwrite", False), name=getattr(args, "name", None),
-                   assets=export_options(args))
+                   assets=export_options(args),
+                   mesh=tuple((k, getattr(args, k)) for k in ("tolerance", "max_hull_vertices", "max_parts")
+                              if getattr(args, k, None) is not None))
 
 
 def parse_formats(text: str) -> tuple[str, ...]:
@@ -126,6 +136,8 @@ def build_config(options: ReconstructOptions):
         config = dataclasses.replace(config.with_stage("clustering", method=options.clustering), scope="cluster")
     if options.time_limit is not None:
         config = dataclasses.replace(config, time_limit=options.time_limit)
+    if options.mesh:
+        config = config.with_stage("mesh", **dict(options.mesh))
     return config
 
 
@@ -243,6 +255,17 @@ def summary(result, input_path, check=None) -> str:
     if sampled.get("downsampled"):
         lines.append(f"  input    downsampled {sampled['input_points']} -> {sampled['output_points']} points "
                      f"(max_points {result.config.max_points})")
+    mesh = result.info.get("mesh")
+    if mesh:
+        cfg = result.config.mesh
+        lines[0] = (f"{input_path}: {len(result.polytopes)} convex part(s) of the mesh's solid (winding number; "
+                    f"{'watertight' if mesh['watertight'] else 'not watertight'}, {mesh['faces_used']} faces); "
+                    f"fit min {min(scores):.3f} mean {sum(scores) / len(scores):.3f}")
+        lines.append(f"  mesh     tolerance {cfg.tolerance:g}, largest part error {mesh['error']:.4f} of the diagonal; "
+                     f"bound by {', '.join(mesh['bound'])}"
+                     + (f" ({mesh['budget_bound_hulls']} hull(s) at their budget of {cfg.max_hull_vertices} vertices / "
+                        f"{cfg.max_hull_faces} faces, costing up to {mesh['budget_cost']:.4f} of the diagonal)"
+                        if mesh["budget_bound_hulls"] else ""))
     if result.info.get("time_limit_reached"):
         lines.append(f"  warning  time limit reached ({result.config.time_limit:g} s): best result so far")
     if result.fidelity is not None:
