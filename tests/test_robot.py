@@ -18,8 +18,8 @@ from polysim.robot.model import resolve_mesh
 from polysim.robot.verify import counts, fk_difference, start_contacts
 
 DATA = Path(pybullet_data.getDataPath())
-#: Affordable per-link budget for tests: few samples and a short polytope search.
-BUDGET = LinkBudget(samples=2000, time_limit=1.0)
+#: Affordable per-link budget for tests: a short polytope search.
+BUDGET = LinkBudget(time_limit=1.0)
 
 TWO_LINKS = """<?xml version="1.0"?>
 <robot name="pair">
@@ -79,8 +79,8 @@ def test_a_shared_mesh_is_decomposed_once_and_its_scale_honoured(tmp_path):
 
 def test_cli_robot_refuses_existing_outputs_and_unknown_models(tmp_path, capsys):
     model, pkgs = _two_link_robot(tmp_path)
-    args = ["robot", str(model), "-o", str(tmp_path / "out"), "--package-path", str(pkgs), "--samples", "2000",
-            "--time-limit", "1", "--quiet"]
+    args = ["robot", str(model), "-o", str(tmp_path / "out"), "--package-path", str(pkgs), "--time-limit", "1",
+            "--quiet"]
     assert main(args) == 0
     assert "| base | box | " in capsys.readouterr().out
     assert main(args) == 2

@@ -21,7 +21,6 @@ def register(subparsers) -> None:
                    help="which mesh of each link to decompose (default visual)")
     p.add_argument("--package-path", type=Path, action="append", default=[],
                    help="folder searched for package://NAME/... (repeatable; the model's folder is searched last)")
-    p.add_argument("--samples", type=int, default=30_000, help="points sampled per link mesh (default 30000)")
     p.add_argument("--time-limit", type=float, metavar="SECONDS", help="polytope search budget per link mesh")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
     p.add_argument("--solver", help="polytope solver (ea or exact)")
@@ -35,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from polysim.robot import RobotOptions, convert_robot
     from polysim.robot.links import LinkBudget
 
-    budget = LinkBudget(samples=args.samples, time_limit=args.time_limit, seed=args.seed, config=args.config,
+    budget = LinkBudget(time_limit=args.time_limit, seed=args.seed, config=args.config,
                         solver=args.solver)
     options = RobotOptions(use=args.use, package_paths=tuple(args.package_path), budget=budget,
                            overwrite=args.overwrite, quiet=args.quiet)

@@ -30,7 +30,7 @@ class RobotOptions:
 
     use: "visual" (default) or "collision": which mesh of each link the parts are made from.
     package_paths: folders searched for ``package://NAME/...`` (before the model's own folder).
-    budget: samples, time limit, seed and stage settings per link mesh.
+    budget: time limit, seed and stage settings per link mesh.
     overwrite: replace existing outputs.
     quiet: no progress on stderr.
     """

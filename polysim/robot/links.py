@@ -32,7 +32,6 @@ class MeshKey:
 class LinkBudget:
     """How much work one link mesh may take.
 
-    samples: points sampled on the mesh surface (count).
     time_limit: wall-clock seconds of the polytope search (None: no limit; then results are
         byte-identical per seed).
     seed: seeds sampling and the search.
@@ -40,7 +39,6 @@ class LinkBudget:
     solver: a solver name (None: the config's).
     """
 
-    samples: int = 30_000
     time_limit: float | None = None
     seed: int = 0
     config: Path | None = None
@@ -128,12 +126,10 @@ class LinkDecomposer:
         budget = self.budget
         config = build_config(ReconstructOptions(seed=budget.seed, solver=budget.solver, config=budget.config,
                                                  time_limit=budget.time_limit))
-        # The readers sample meshes with outward normals and drop buried faces; they read files.
+        # Through a file, so the pipeline takes its mesh path (the solid the mesh bounds).
         with tempfile.TemporaryDirectory(prefix="polysim-link-") as tmp:
-            path = Path(tmp) / f"{name}.ply"
-            io.save_ply(path, mesh.vertices, faces=mesh.faces)
-            cloud = io.load(path, n_samples=budget.samples, random_state=budget.seed, config=config.normals)
-        result = reconstruct(cloud, config, seed=budget.seed)
+            path = io.save_ply(Path(tmp) / f"{name}.ply", mesh.vertices, faces=mesh.faces)
+            result = reconstruct(path, config, seed=budget.seed)
         fid = result.fidelity
         return prepare_parts(result.meshes(), hull=True), {
             "mean": fid.input_to_parts.mean, "p95": fid.input_to_parts.p95, "passed": fid.passed,

@@ -87,7 +87,7 @@ def table(rows: Sequence[LinkRow], budget) -> str:
     """The per-link table as Markdown (fidelity: ``polysim.checks.fidelity`` of the parts against the
     link mesh's samples; mean / p95 input -> parts distance in % of the mesh diagonal, its verdict,
     and what failed in the note)."""
-    lines = [f"budget per mesh: {budget.samples} samples, time limit "
+    lines = [f"budget per mesh: time limit "
              f"{'none' if budget.time_limit is None else f'{budget.time_limit:g} s'}, seed {budget.seed}", "",
              "| link | meshes | parts | fidelity mean % | p95 % | pass | time s | note |",
              "|---|---|---|---|---|---|---|---|"]
