@@ -11,6 +11,8 @@ Grid (not the full cross product, which would be 12 solids x 3 x 3 x 3 = 324 clo
 - ``size``: every solid at 10k and 100k points at the judged noise/outliers.
 - ``real``: the files in ``../shared/data`` (meshes sampled to 30k points by ``polysim.io.load``).
 - ``scaling``: two solids from 10k to 1M points (judged noise/outliers), polysim only.
+- ``frontier``: the larger scenes of ``polysim.evaluation.shapes.FRONTIER`` (issue 17: tens of parts,
+  thin walls) at 30k points, 0.3% and 1% noise at 1% outliers, polysim only; not judged.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import trimesh
 
 from polysim.geometry.cloud import PointCloud
 from polysim.geometry.polytope import Polytope, union_mesh
-from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
+from polysim.evaluation.shapes import FRONTIER, SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
 
 #: The real files (``../shared/data`` beside the checkout, as in tests/conftest.py; env override).
 DATA_DIR = Path(os.environ.get("POLYSIM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -40,6 +42,7 @@ SIZES = (10_000, 100_000)
 SCALING_SOLIDS = ("l_bracket", "table")
 SCALING_SIZES = (10_000, 30_000, 100_000, 300_000, 1_000_000)
 QUICK_SCALING_SIZES = (5_000, 10_000)
+FRONTIER_NOISES = (0.003, 0.01)
 
 
 @dataclass(frozen=True)
@@ -48,7 +51,7 @@ class Case:
 
     Attributes:
         id: unique name, also the seed source (``seed``).
-        group: "base", "size", "real" or "scaling".
+        group: "base", "size", "real", "frontier" or "scaling".
         solid: the test solid's name (synthetic cases) or None.
         path: the data file's name in ``DATA_DIR`` (real cases) or None.
         n_points: points sampled (synthetic, and meshes) (count).
@@ -133,6 +136,9 @@ def all_cases(quick: bool = False) -> list[Case]:
     for name, parts, _ in REAL_FILES:
         if (DATA_DIR / name).exists():
             cases.append(Case(f"real/{name}", "real", path=name, n_points=BASE_POINTS, true_parts=parts))
+    for solid in FRONTIER:
+        for noise in FRONTIER_NOISES:
+            cases.append(synthetic_case(solid, BASE_POINTS, noise, JUDGED_OUTLIERS, "frontier"))
     for solid in SCALING_SOLIDS:
         for n in SCALING_SIZES:
             cases.append(synthetic_case(solid, n, JUDGED_NOISE, JUDGED_OUTLIERS, "scaling"))

@@ -61,7 +61,7 @@ def plan(cases: list, methods: list[str]) -> list[tuple]:
     for case in cases:
         for method in methods:
             if method in PEER_METHODS or method == "oracle":
-                if case.group == "scaling" or not (case.judged or case.group == "real"):
+                if case.group in ("scaling", "frontier") or not (case.judged or case.group == "real"):
                     continue
             pairs.append((case, method))
         if "polysim-exact" in methods and case.judged:
@@ -79,7 +79,7 @@ def priority(pair: tuple) -> tuple:
     elif peer:
         rank = 3 if method != "coacd-poisson" else (5 if case.judged else 7)
     else:
-        rank = 0 if case.judged else {"real": 1, "base": 2, "size": 4}[case.group]
+        rank = 0 if case.judged else {"real": 1, "base": 2, "frontier": 2, "size": 4}[case.group]
     return (rank, case.group == "real" and peer, case.n_points if case.group == "scaling" else 0)
 
 
@@ -280,7 +280,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                          f"--quick: {','.join(QUICK_METHODS)})")
     ap.add_argument("--cases", nargs="*", default=None,
                     help="only cases whose id contains one of these strings, or whose group is one of "
-                         "base/size/real/scaling")
+                         "base/size/real/frontier/scaling")
     ap.add_argument("--jobs", type=int, default=1, help="subprocesses at once (timings are cleanest at 1)")
     ap.add_argument("--threads", type=int, default=1, help="BLAS/OpenMP/numba threads per subprocess")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per run (default 1200; --quick 240)")

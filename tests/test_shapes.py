@@ -7,16 +7,19 @@ import pytest
 
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import Polytope, union_manifold
-from polysim.evaluation.shapes import SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
+from polysim.evaluation.shapes import FRONTIER, SOLIDS, TestSolid, get_solid, random_rigid_transform, sample_surface
 
 ALL = sorted(SOLIDS)
+#: every solid of both registries: the judged twelve and the frontier scenes of issue 17
+EVERY = ALL + sorted(FRONTIER)
+THIN = 0.01 * np.sqrt(1.0 + 0.8**2 + 0.5**2)  # the thin box's wall
 
 
 def inside_union(solid: TestSolid, pts: np.ndarray, tol: float = 0.0) -> np.ndarray:
     return np.max(np.stack([p.signed_distance(pts) for p in solid.parts], axis=1), axis=1) > tol
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", EVERY)
 def test_union_is_closed_and_volume_agrees_with_monte_carlo(name):
     solid = get_solid(name)
     mesh = solid.union_mesh()
@@ -42,13 +45,17 @@ def test_union_is_closed_and_volume_agrees_with_monte_carlo(name):
         ("house", 1.0 * 0.7 * 0.5 + 0.5 * 1.2 * 0.35 * 0.7),
         ("hex_prism", 1.5 * np.sqrt(3) * 0.3**2 * 0.5),
         ("tilted_l_bracket", 0.8 * 0.3 * 0.15 + 0.15 * 0.3 * 0.45),
+        ("staircase", 0.1 * 0.5 * 0.06 * sum(range(1, 13))),
+        ("shelf_grid", 0.3 * 0.03 * (10 * 1.2 - 25 * 0.03)),
+        ("thin_box", 0.4 - (1.0 - 2 * THIN) * (0.8 - 2 * THIN) * (0.5 - THIN)),
+        ("slotted_plate", 0.04 * (1.0 * 0.6 - 3 * 0.08 * 0.36)),
     ],
 )
 def test_union_volume_analytic(name, volume):
     assert get_solid(name).volume == pytest.approx(volume, rel=1e-9)
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", EVERY)
 def test_no_part_is_redundant(name):
     solid = get_solid(name)
     for i in range(solid.part_count):
@@ -56,7 +63,7 @@ def test_no_part_is_redundant(name):
         assert union_manifold(others).volume() < solid.volume - 1e-6 * solid.volume
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", EVERY)
 def test_surface_planes_carry_the_boundary(name):
     solid = get_solid(name)
     planes = solid.surface_planes
@@ -179,3 +186,24 @@ def test_bad_input():
         TestSolid("half", (Polytope(np.array([[1, 0, 0, 1.0]])),))
     with pytest.raises(PolysimError):
         TestSolid("none", ())
+
+
+def test_frontier_is_separate_from_the_judged_solids():
+    assert len(SOLIDS) == 12 and not set(SOLIDS) & set(FRONTIER)
+    counts = {name: get_solid(name).part_count for name in FRONTIER}
+    assert counts == {"staircase": 12, "shelf_grid": 10, "city_block": 25, "thin_box": 5, "slotted_plate": 6,
+                      "arch_bridge": 17}
+    assert len(get_solid("city_block").surface_planes) >= 100
+    thin = get_solid("thin_box")
+    walls = thin.parts[0].vertices  # the floor
+    assert np.ptp(walls[:, 2]) == pytest.approx(0.01 * thin.diagonal, rel=1e-9)
+    with pytest.raises(PolysimError, match="arch_bridge"):
+        get_solid("bridge")
+
+
+def test_arch_bridge_pieces_are_convex_only_above_one_chord():
+    bridge = get_solid("arch_bridge")
+    # two neighbouring arch pieces together are not convex: their hull holds empty space under the arch
+    a, b = bridge.parts[5], bridge.parts[6]
+    hull = Polytope.from_points(np.vstack([a.vertices, b.vertices]))
+    assert hull.volume > union_manifold([a, b]).volume() * (1 + 1e-6)

@@ -242,12 +242,122 @@ SOLIDS: dict[str, Callable[[], TestSolid]] = {
 }
 
 
+# ---------------------------------------------------------------------- the frontier (issue 17)
+# Larger scenes than the judged twelve: tens of parts, up to ~100 planes, thin walls. They live in
+# ``FRONTIER``, not ``SOLIDS``, so the judged benchmark and the tests iterating ``SOLIDS`` stay put.
+def staircase() -> TestSolid:
+    """Twelve steps: towers of rising height, each from its step to the back wall (12 parts)."""
+    run, rise = 0.1, 0.06
+    return TestSolid(
+        "staircase", tuple(_box([run * k, 0, 0], [12 * run, 0.5, rise * (k + 1)]) for k in range(12))
+    )
+
+
+def shelf_grid() -> TestSolid:
+    """A 4 x 4 open shelf: five full-height and five full-width boards, 2.5% of the width thick
+    (10 parts: a convex part holding points of two different boards would cross a compartment)."""
+    size, depth, t = 1.2, 0.3, 0.03
+    at = np.linspace(0.0, size - t, 5)
+    uprights = tuple(_box([x, 0, 0], [x + t, depth, size]) for x in at)
+    shelves = tuple(_box([0, 0, z], [size, depth, z + t]) for z in at)
+    return TestSolid("shelf_grid", uprights + shelves)
+
+
+def city_block() -> TestSolid:
+    """A podium with a 5 x 4 grid of towers of different heights and footprints, four of them with
+    a narrower setback tier on top (25 parts, about 100 planes)."""
+    lot, plinth = 0.4, 0.06
+    rng = np.random.default_rng(17)  # fixed: the solid is the same on every call
+    heights = np.round(rng.uniform(0.2, 0.9, size=20), 3)
+    widths = np.round(rng.uniform(0.2, 0.32, size=(20, 2)), 3)
+    parts = [_box([0, 0, 0], [5 * lot, 4 * lot, plinth])]
+    setbacks = []
+    for k in range(20):
+        i, j = divmod(k, 4)
+        lo = np.array([i * lot + (lot - widths[k, 0]) / 2, j * lot + (lot - widths[k, 1]) / 2, plinth / 2])
+        hi = np.array([lo[0] + widths[k, 0], lo[1] + widths[k, 1], heights[k]])
+        parts.append(_box(lo, hi))
+        if k % 5 == 2:  # towers 2, 7, 12, 17: a tier inset by a quarter of the footprint
+            inset = (hi[:2] - lo[:2]) / 4
+            setbacks.append(_box([*(lo[:2] + inset), hi[2] - 0.01], [*(hi[:2] - inset), hi[2] + 0.15]))
+    return TestSolid("city_block", tuple(parts + setbacks))
+
+
+def thin_box() -> TestSolid:
+    """An open-top box whose floor and walls are 1% of the diagonal thick (5 parts)."""
+    lx, ly, lz = 1.0, 0.8, 0.5
+    t = 0.01 * float(np.sqrt(lx**2 + ly**2 + lz**2))
+    return TestSolid(
+        "thin_box",
+        (
+            _box([0, 0, 0], [lx, ly, t]),
+            _box([0, 0, 0], [t, ly, lz]),
+            _box([lx - t, 0, 0], [lx, ly, lz]),
+            _box([0, 0, 0], [lx, t, lz]),
+            _box([0, ly - t, 0], [lx, ly, lz]),
+        ),
+    )
+
+
+def slotted_plate() -> TestSolid:
+    """A plate with three through-slots: a bar along each long edge and four strips between and
+    beside the slots (6 parts)."""
+    lx, ly, t = 1.0, 0.6, 0.04
+    y0, y1, width = 0.12, 0.48, 0.08
+    starts = np.array([0.22, 0.46, 0.70])  # slot x ranges [s, s + width]
+    edges = np.r_[0.0, np.c_[starts, starts + width].ravel(), lx].reshape(-1, 2)
+    bars = (_box([0, 0, 0], [lx, y0, t]), _box([0, y1, 0], [lx, ly, t]))  # the strips overlap them
+    strips = tuple(_box([a, 0, 0], [b, ly, t]) for a, b in edges)
+    return TestSolid("slotted_plate", bars + strips)
+
+
+def arch_bridge() -> TestSolid:
+    """A deck over four piers with three arched spans, each arch a polyline of four chords; above
+    each chord a convex prism reaches up to the deck's top (17 parts: the deck, whose ends overhang
+    the outer piers, four piers and twelve arch pieces, since the region above a polygonal arch is
+    convex only above one chord).
+
+    Neighbouring pieces reach a little past each other along their chords, and the first and last
+    chord of a span into the piers, so parts overlap rather than touch."""
+    width, deck_lo, deck_hi, pier, span = 0.3, 0.5, 0.58, 0.08, 0.4
+    spring, crown, over = 0.2, 0.44, 0.1
+    x = over
+    piers = []
+    for _ in range(4):
+        piers.append(_box([x, 0, 0], [x + pier, width, deck_hi]))
+        x += pier + span
+    parts = [_box([0, 0, deck_lo], [x - span + over, width, deck_hi])] + piers
+    u = np.linspace(0.0, 1.0, 5)
+    for k in range(3):
+        a = over + pier + k * (pier + span)
+        xs = a + span * u
+        zs = spring + (crown - spring) * np.sin(np.pi * u)  # concave: the opening is convex
+        for m in range(4):
+            slope = (zs[m + 1] - zs[m]) / (xs[m + 1] - xs[m])
+            reach = pier / 2 if m in (0, 3) else 0.01
+            xa = xs[m] - (reach if m == 0 else 0.01)
+            xb = xs[m + 1] + (reach if m == 3 else 0.01)
+            za, zb = zs[m] + slope * (xa - xs[m]), zs[m] + slope * (xb - xs[m])
+            parts.append(_prism(np.array([[xa, za], [xb, zb], [xb, deck_hi], [xa, deck_hi]]), 0.0, width))
+    return TestSolid("arch_bridge", tuple(parts))
+
+
+FRONTIER: dict[str, Callable[[], TestSolid]] = {
+    "staircase": staircase,
+    "shelf_grid": shelf_grid,
+    "city_block": city_block,
+    "thin_box": thin_box,
+    "slotted_plate": slotted_plate,
+    "arch_bridge": arch_bridge,
+}
+
+
 def get_solid(name: str) -> TestSolid:
-    """The library solid called ``name``; PolysimError naming the valid ones otherwise."""
-    try:
-        factory = SOLIDS[name]
-    except KeyError:
-        raise PolysimError(f"unknown test solid {name!r}; valid: {', '.join(SOLIDS)}") from None
+    """The library solid called ``name`` (judged ``SOLIDS`` or ``FRONTIER``); PolysimError naming
+    the valid ones otherwise."""
+    factory = SOLIDS.get(name) or FRONTIER.get(name)
+    if factory is None:
+        raise PolysimError(f"unknown test solid {name!r}; valid: {', '.join([*SOLIDS, *FRONTIER])}")
     return factory()
 
 
