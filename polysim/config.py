@@ -50,10 +50,11 @@ class Config:
         max_object_planes: the plane count up to which ``scope="auto"`` solves the whole object.
         margin: the box every polytope is clipped to is the object's bounding box grown by this
             fraction of its diagonal.
-        time_limit: wall-clock seconds for the polytope search (all clusters together), or None
-            for no limit. When it runs out the EA returns its best individual so far and the exact
-            solver's integer program gets only the remaining budget (its arrangement cannot stop
-            early); the run says "time limit reached" (``progress.message``,
+        time_limit: wall-clock seconds for the reconstruction once the input is read, or None
+            for no limit. The clustering stage may use half of what is left when it starts; when
+            the budget runs out the EA returns its best individual so far and the exact solver
+            stops splitting cells, growing candidates and searching covers, keeping what it has
+            (in the clustering stage as in the polytope search); the run says "time limit reached" (``progress.message``,
             ``Reconstruction.info["time_limit_reached"]``). A limited run depends on the machine's
             speed; without a limit results stay byte-identical per seed.
         max_points: clouds with more points are first reduced to at most this many by

@@ -27,6 +27,7 @@ from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
+from polysim.solvers.exact import merge_problems
 from polysim.solvers.problem import PolytopeCandidate, build_problems
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
@@ -34,6 +35,9 @@ from polysim.stages.planes import extract_planes
 from polysim.stages.structure import structure
 from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
+
+#: The part of the remaining time limit the clustering stage may use; the polytope search gets the rest.
+CLUSTERING_SHARE = 0.5
 
 __all__ = ["Config", "Part", "Reconstruction", "load_input", "reconstruct"]
 
@@ -163,6 +167,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     rng = np.random.default_rng(seed if solver.seeded else 0)
     with progress.stage("load"):
         cloud = load_input(cloud_or_path, config.normals)
+    deadline = Deadline(config.time_limit)  # the reconstruction's budget, from the loaded cloud on
     sampled = {"downsampled": False, "input_points": len(cloud), "output_points": len(cloud)}
     if config.max_points is not None and len(cloud) > config.max_points:
         with progress.stage("downsample"):
@@ -180,9 +185,11 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             raise PolysimError(f"{cloud.name}: structuring left no points")
     if not config.object_scope(len(planes)):
         with progress.stage("clustering"):
+            share = deadline.portion(CLUSTERING_SHARE)
             clusters = cluster(structured, planes.equations, config.clustering, random_state=rng, progress=progress,
                                volume=config.volume, margin=config.margin,
-                               max_object_planes=config.max_object_planes)
+                               max_object_planes=config.max_object_planes, deadline=share)
+            deadline.absorb(share)
     else:  # one "cluster": the whole object with every plane
         clusters = Clusters(np.zeros(len(structured), dtype=np.int64),
                             (np.arange(len(planes), dtype=np.int64),), "object")
@@ -192,10 +199,12 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
                                   projected_inliers(cloud, planes))
     with progress.stage("polytopes"):
-        deadline = Deadline(config.time_limit)
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
+        if not candidates and deadline.hit:  # cut short with nothing: the EA's first guess at the object
+            whole = problems[0] if len(problems) == 1 else merge_problems(problems)
+            candidates = SOLVERS["ea"].run(whole, config, rng, progress, deadline)
     if deadline.hit:
-        progress.message(f"warning: time limit reached ({config.time_limit:g} s): the polytope search "
+        progress.message(f"warning: time limit reached ({config.time_limit:g} s): the search "
                          "returned its best result so far")
     with progress.stage("filter"):
         kept = filter_candidates(candidates, config.filter, scale=diagonal)

@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
                    "(default: from config, else ea)")
     p.add_argument("--config", type=Path, help="JSON or TOML file of stage settings")
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
-                   help="wall-clock budget of the polytope search; when it runs out the best result so "
+                   help="wall-clock budget of the reconstruction after reading the input; when it runs out the best result so "
                    "far is used, with a warning (a limited run depends on the machine's speed)")
     p.add_argument("--formats", default=DEFAULT_FORMATS,
                    help=f"comma list of export formats ({DEFAULT_FORMATS}...), or 'none' (default {DEFAULT_FORMATS})")
@@ -60,7 +60,7 @@ class ReconstructOptions:
         clustering: a clustering method to solve per cluster with (None: the config's scope).
         solver: a name in ``polysim.solvers.SOLVERS`` (None: the config's).
         config: a JSON/TOML file of stage settings (None: defaults).
-        time_limit: wall-clock budget of the polytope search in seconds (None: the config's).
+        time_limit: wall-clock budget of the reconstruction in seconds (None: the config's).
         formats: the export formats (names in ``exporters.FORMATS``), possibly none.
         preview, check: render the preview PNG / run the quick MuJoCo check.
         timings: store stage timings in the JSON (reruns are then no longer byte-identical).

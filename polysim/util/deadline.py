@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
@@ -13,18 +14,24 @@ class Deadline:
     search was cut short by it, so the caller can say so once.
 
     Runs without a limit never read the clock in a way that changes a result, so they stay
-    byte-identical; a run that hits the limit depends on the machine's speed.
+    byte-identical; a run that hits the limit depends on the machine's speed. ``clock`` is the
+    time source in seconds (tests pass a counter instead of the wall clock).
     """
 
     seconds: float | None = None
-    start: float = field(default_factory=time.monotonic)
+    clock: Callable[[], float] = field(default=time.monotonic, repr=False)
+    start: float | None = None
     hit: bool = False
+
+    def __post_init__(self) -> None:
+        if self.start is None:
+            self.start = self.clock()
 
     def remaining(self) -> float:
         """Seconds left (``inf`` without a limit, never negative)."""
         if self.seconds is None:
             return math.inf
-        return max(0.0, self.seconds - (time.monotonic() - self.start))
+        return max(0.0, self.seconds - (self.clock() - self.start))
 
     def expired(self) -> bool:
         """True (and ``hit`` set) once the budget is spent; always False without a limit."""
@@ -32,3 +39,17 @@ class Deadline:
             return False
         self.hit = True
         return True
+
+    def portion(self, fraction: float) -> "Deadline":
+        """A budget of ``fraction`` of what is left, on the same clock, for a stage that must leave
+        time to the ones after it (report its ``hit`` with :meth:`absorb`)."""
+        return Deadline(None if self.seconds is None else fraction * self.remaining(), self.clock)
+
+    def absorb(self, part: "Deadline") -> None:
+        """Record that ``part`` (from :meth:`portion`) was cut short."""
+        self.hit |= part.hit
+
+
+def expired(deadline: Deadline | None) -> bool:
+    """``deadline.expired()``, False for no deadline (the stages take ``None`` for no limit)."""
+    return deadline is not None and deadline.expired()

@@ -22,6 +22,7 @@ import numpy as np
 
 from polysim.solvers.problem import ClusterProblem
 from polysim.geometry.frames import box_planes
+from polysim.util.deadline import Deadline, expired
 from polysim.util.progress import Progress
 from polysim.solvers.exact.config import ExactConfig
 from polysim.solvers.exact.labelling import cell_is_inside
@@ -255,8 +256,11 @@ def surface_band(problem: ClusterProblem, config: ExactConfig) -> float:
 
 
 def build_arrangement(problem: ClusterProblem, config: ExactConfig,
-                      progress: Progress | None = None) -> Arrangement:
-    """The leaf cells of the adaptive BSP of ``problem.bounds`` by the problem's planes."""
+                      progress: Progress | None = None, deadline: Deadline | None = None) -> Arrangement:
+    """The leaf cells of the adaptive BSP of ``problem.bounds`` by the problem's planes.
+
+    Once ``deadline`` is spent no cell is split any more (the cells so far are the leaves, coarse
+    where the splitting had not reached), as when the ``max_cells`` budget runs out."""
     lo, hi = np.asarray(problem.bounds, dtype=np.float64)
     plane_ids = arrangement_planes(problem, config)
     planes = np.asarray(problem.planes, dtype=np.float64)[plane_ids].reshape(-1, 4)
@@ -279,13 +283,14 @@ def build_arrangement(problem: ClusterProblem, config: ExactConfig,
     signs = np.zeros(len(constraints), dtype=np.int8)
     signs[:N_BOX] = 1
     root = _make_cell(ctx, problem, verts, inc, signs, np.arange(len(pts)))
-    leaves, budget_hit = _adaptive_bsp(ctx, problem, config, root)
+    leaves, budget_hit = _adaptive_bsp(ctx, problem, config, root, deadline)
     bsp_leaves = len(leaves)
     if config.refine_inside:
-        leaves, hit = _refine_inside(ctx, problem, config, leaves)
+        leaves, hit = _refine_inside(ctx, problem, config, leaves, deadline)
         budget_hit |= hit
     if budget_hit and progress is not None:
-        progress.message(f"exact: cell budget of {config.max_cells} reached; some cells stay coarse")
+        why = "the time limit" if deadline is not None and deadline.hit else f"the cell budget of {config.max_cells}"
+        progress.message(f"exact: some cells stay coarse: {why} stopped the splitting")
     return Arrangement(constraints=constraints, plane_ids=plane_ids, cells=tuple(leaves),
                        bsp_leaves=bsp_leaves, budget_hit=budget_hit, tolerance=ctx.tol)
 
@@ -402,13 +407,14 @@ def _first_split(ctx: _Context, problem: ClusterProblem, cell: Cell, order: np.n
     return None
 
 
-def _adaptive_bsp(ctx: _Context, problem: ClusterProblem, config: ExactConfig, root: Cell):
+def _adaptive_bsp(ctx: _Context, problem: ClusterProblem, config: ExactConfig, root: Cell,
+                  deadline: Deadline | None = None):
     stack, leaves, hit = [root], [], False
     while stack:
         cell = stack.pop()
         kids = None
         if cell.volume >= ctx.min_volume and cell.mixed:
-            if len(leaves) + len(stack) + 2 > config.max_cells:
+            if len(leaves) + len(stack) + 2 > config.max_cells or expired(deadline):
                 hit = True
             else:
                 kids = _first_split(ctx, problem, cell, _split_order(ctx, cell, config))
@@ -419,9 +425,10 @@ def _adaptive_bsp(ctx: _Context, problem: ClusterProblem, config: ExactConfig, r
     return leaves, hit
 
 
-def _refine_inside(ctx: _Context, problem: ClusterProblem, config: ExactConfig, leaves: list[Cell]):
+def _refine_inside(ctx: _Context, problem: ClusterProblem, config: ExactConfig, leaves: list[Cell],
+                   deadline: Deadline | None = None):
     """Split every inside leaf (labelled as ``labelling`` will) by all planes that cut it, in plane
-    order, within the budget."""
+    order, within the cell budget and the deadline."""
     out, hit = [], False
     count = len(leaves)
     for leaf in leaves:
@@ -432,7 +439,7 @@ def _refine_inside(ctx: _Context, problem: ClusterProblem, config: ExactConfig, 
         while stack:
             cell = stack.pop()
             kids = None
-            if count + 1 > config.max_cells:
+            if count + 1 > config.max_cells or expired(deadline):
                 hit = True
             else:
                 kids = _first_split(ctx, problem, cell, _cutting(ctx, cell))

@@ -22,6 +22,7 @@ import shapely
 
 from polysim.solvers.exact.arrangement import N_BOX, Arrangement, facet_basis, cell_volume, clip, facet_loops
 from polysim.solvers.exact.labelling import Labels
+from polysim.util.deadline import Deadline, expired
 
 #: Facets of two cells overlapping by less than this fraction of the squared box diagonal touch
 #: along an edge only (not adjacent).
@@ -148,14 +149,15 @@ class _Evaluator:
 
 
 def generate_candidates(arrangement: Arrangement, labels: Labels, seeds: np.ndarray,
-                        max_outside: float) -> list[Candidate]:
+                        max_outside: float, deadline: Deadline | None = None) -> list[Candidate]:
     """Convex unions grown from every seed cell through adjacent inside cells.
 
     From each seed, one greedy growth per valid first neighbour plus the plain greedy one (so a
     corner cell shared by two maximal parts yields both); a step takes the neighbour whose plane
     hull covers the most inside volume. Every valid state on the way is kept (smaller parts let the
     selection avoid overlap); a seed that is not valid on its own is kept as a single-cell candidate
-    (the selection then weighs its outside volume). Deterministic; states are memoised.
+    (the selection then weighs its outside volume). Deterministic; states are memoised. Once
+    ``deadline`` is spent no new growth starts: the pool is what was grown so far.
     """
     ev = _Evaluator(arrangement, labels, max_outside)
     inside = labels.inside
@@ -194,12 +196,16 @@ def generate_candidates(arrangement: Arrangement, labels: Labels, seeds: np.ndar
         return end
 
     for s in seeds:
+        if expired(deadline):
+            break
         start = ev.hull(np.array([s]))
         if not ev.valid(start):
             pool.setdefault(start.key, start)
             continue
         grow(start)
         for c in frontier(start):
+            if expired(deadline):
+                break
             nxt = ev.hull(np.r_[start.cells, c])
             if ev.valid(nxt):
                 grow(nxt)

@@ -95,23 +95,18 @@ def solve_cluster(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
 
 def solve(problem: ClusterProblem, config: ExactConfig, rng: np.random.Generator | None = None,
           progress: Progress | None = None, deadline: Deadline | None = None) -> list[PolytopeCandidate]:
-    """:func:`solve_cluster` within ``deadline``: the integer program gets what is left of the run's
-    budget (its own ``config.time_limit`` caps it further); the arrangement cannot stop early, so an
-    overrun is still reported through the deadline."""
-    capped = deadline is not None and deadline.remaining() < config.time_limit
-    if capped:  # the integer program needs a positive limit
-        config = dataclasses.replace(config, time_limit=max(deadline.remaining(), 1e-3))
-    result = solve_detailed(problem, config, progress)
-    if capped and result.selection is not None and result.selection.method != "milp":
-        deadline.hit = True  # the cover is the MILP's best at the limit (or the greedy one)
-    if deadline is not None:
-        deadline.expired()
-    return result.parts
+    """:func:`solve_cluster` within ``deadline`` (see :func:`solve_detailed`); the solver seam's entry."""
+    return solve_detailed(problem, config, progress, deadline).parts
 
 
 def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
-                   progress: Progress | None = None) -> ExactResult:
-    """:func:`solve_cluster` with the cells, candidates and selection it went through."""
+                   progress: Progress | None = None, deadline: Deadline | None = None) -> ExactResult:
+    """:func:`solve_cluster` with the cells, candidates and selection it went through.
+
+    Within ``deadline`` every step stops early: the arrangement stops splitting, the candidate
+    growth stops, the integer program gets what is left (its own ``config.time_limit`` caps it
+    further); ``deadline.hit`` then says so. A cut-short run that found no part returns the
+    intersection of all planes, the one part that needs no arrangement."""
     _check(problem)
     timings: dict[str, float] = {}
     if not np.asarray(problem.plane_ids).size:  # no planes bound any part
@@ -123,17 +118,22 @@ def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
         if progress is not None:
             progress.message(f"exact: problem {problem.index}: convex, the intersection of all planes is the part")
         return ExactResult([convex], None, None, [], None, timings)
-    arr = build_arrangement(problem, config, progress)
+    arr = build_arrangement(problem, config, progress, deadline)
     labels = label_cells(arr, config.inside_fraction, config.min_points)
     timings["arrangement"] = time.perf_counter() - t0
     required = _required_cells(problem, arr, labels)
     if not len(required):
-        return ExactResult([], arr, labels, [], None, timings)
+        return ExactResult(_fallback(problem, config, deadline), arr, labels, [], None, timings)
     t0 = time.perf_counter()
-    pool = generate_candidates(arr, labels, required, config.max_outside)
+    pool = generate_candidates(arr, labels, required, config.max_outside, deadline)
     timings["candidates"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    capped = deadline is not None and deadline.remaining() < config.time_limit
+    if capped:  # the integer program needs a positive limit
+        config = dataclasses.replace(config, time_limit=max(deadline.remaining(), 1e-3))
     selection = _select(pool, labels, required, config)
+    if capped and selection.method != "milp":
+        deadline.hit = True  # the cover is the MILP's best at the limit (or the greedy one)
     timings["selection"] = time.perf_counter() - t0
     if progress is not None:
         note = {"milp": "optimal cover", "milp-time-limit": "best cover at the MILP time limit",
@@ -143,7 +143,17 @@ def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
                          f"{len(selection.chosen)} parts, {note}")
     parts = [p for p in (_part(problem, arr, pool[j], config) for j in selection.chosen) if p is not None]
     parts.sort(key=lambda p: (-p.polytope.volume, p.plane_ids, p.signs))
-    return ExactResult(parts, arr, labels, pool, selection, timings)
+    if deadline is not None:
+        deadline.expired()
+    return ExactResult(parts or _fallback(problem, config, deadline), arr, labels, pool, selection, timings)
+
+
+def _fallback(problem: ClusterProblem, config: ExactConfig, deadline: Deadline | None) -> list[PolytopeCandidate]:
+    """No parts; or, when ``deadline`` cut the run short, the intersection of all planes if it is a part."""
+    if deadline is None or not deadline.hit:
+        return []
+    part = _convex_shortcut(problem, config, forced=True)
+    return [] if part is None else [part]
 
 
 def merge_problems(problems: Sequence[ClusterProblem]) -> ClusterProblem:
@@ -222,19 +232,20 @@ def _select(pool: list[Candidate], labels: Labels, required: np.ndarray, config:
                         credit_cover=covers[inside], credits=weight * 1.01 * cell_share)
 
 
-def _convex_shortcut(problem: ClusterProblem, config: ExactConfig) -> PolytopeCandidate | None:
+def _convex_shortcut(problem: ClusterProblem, config: ExactConfig, forced: bool = False) -> PolytopeCandidate | None:
     """The one part of a convex object, found without an arrangement: the intersection of all its
     planes (inner sides), when ``CONVEX_POINTS`` of the surface points lie within epsilon of its
     boundary and it lies in the target (score >= 1 - max_outside). Whole-object problems only (a
-    cluster's target also holds other clusters' parts)."""
+    cluster's target also holds other clusters' parts). ``forced``: that intersection whatever
+    its fit, for any problem (the fallback of a run cut short)."""
     pts = np.asarray(problem.points, dtype=np.float64).reshape(-1, 3)
-    if problem.index >= 0 or not len(pts):
+    if not len(pts) or (problem.index >= 0 and not forced):
         return None
     lo, hi = np.asarray(problem.bounds, dtype=np.float64)
     ids = arrangement_planes(problem, config)
     planes = np.asarray(problem.planes, dtype=np.float64)[ids]
     depth = np.min(planes[:, 3][None, :] - pts @ planes[:, :3].T, axis=1)  # polytope signed distance
-    if np.mean(np.abs(depth) <= problem.epsilon) < CONVEX_POINTS:
+    if not forced and np.mean(np.abs(depth) <= problem.epsilon) < CONVEX_POINTS:
         return None
     constraints = np.vstack([box_planes(lo, hi), planes])
     arr = Arrangement(constraints=constraints, plane_ids=ids, cells=(), bsp_leaves=0, budget_hit=False,
@@ -242,7 +253,7 @@ def _convex_shortcut(problem: ClusterProblem, config: ExactConfig) -> PolytopeCa
     everything = Candidate(planes=np.arange(len(ids)), signs=np.ones(len(ids), dtype=np.int8),
                            cells=np.zeros(0, dtype=np.int64), volume=0.0, outside=0.0)
     part = _part(problem, arr, everything, config)
-    return part if part is not None and part.score >= 1.0 - config.max_outside else None
+    return part if part is not None and (forced or part.score >= 1.0 - config.max_outside) else None
 
 
 def _part(problem: ClusterProblem, arr: Arrangement, cand: Candidate, config: ExactConfig) -> PolytopeCandidate | None:

@@ -13,6 +13,7 @@ from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES
 from polysim.stages.volume import VolumeConfig
 
 if TYPE_CHECKING:
+    from polysim.util.deadline import Deadline
     from polysim.util.progress import Progress
     from polysim.stages.structure import StructuredCloud
 
@@ -142,7 +143,8 @@ def canonical_labels(labels: np.ndarray) -> np.ndarray:
 def cluster(structured: "StructuredCloud", planes: np.ndarray, config: ClusterConfig = ClusterConfig(),
             random_state: int | np.random.Generator | None = 0,
             progress: "Progress | None" = None, *, volume: VolumeConfig = VolumeConfig(),
-            margin: float = MARGIN, max_object_planes: int = MAX_OBJECT_PLANES) -> Clusters:
+            margin: float = MARGIN, max_object_planes: int = MAX_OBJECT_PLANES,
+            deadline: "Deadline | None" = None) -> Clusters:
     """Partition O_s into weakly convex clusters with parts, LoS or WCSEG (``config.method``).
 
     Args:
@@ -155,6 +157,9 @@ def cluster(structured: "StructuredCloud", planes: np.ndarray, config: ClusterCo
             .solve / .assign (parts) timings.
         volume, margin, max_object_planes: the pipeline's (``Config``); only ``parts`` uses them,
             to build the solver problems the pipeline would.
+        deadline: the run's time budget (``polysim.util.deadline.Deadline``): once it is spent the
+            visibility of LoS and WCSEG stops (pairs not reached count as not visible) and
+            ``parts`` stops its exact solve early.
 
     Returns:
         Clusters with a label for every structured point and each cluster's plane set.
@@ -179,16 +184,16 @@ def cluster(structured: "StructuredCloud", planes: np.ndarray, config: ClusterCo
     if config.method == "los":
         from polysim.stages.clustering.los import los_clustering
 
-        labels = los_clustering(structured, planes, config, rng, progress).labels
+        labels = los_clustering(structured, planes, config, rng, progress, deadline).labels
     elif config.method == "wcseg":
         from polysim.stages.clustering.wcseg import wcseg_clustering
 
-        labels = wcseg_clustering(structured, planes, config, rng, progress).labels
+        labels = wcseg_clustering(structured, planes, config, rng, progress, deadline).labels
     else:
         from polysim.stages.clustering.parts import parts_clustering
 
         labels = parts_clustering(structured, planes, config, rng, progress, volume, margin,
-                                  max_object_planes).labels
+                                  max_object_planes, deadline).labels
     labels = canonical_labels(labels)
     count = int(labels.max()) + 1
     return Clusters(labels, plane_sets(structured, labels, count), config.method)

@@ -16,6 +16,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.spatial import cKDTree
 from sklearn.cluster import KMeans
 
+from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
 from polysim.stages.structure import StructuredCloud
 from polysim.stages.clustering.visibility import approximate_surface, view_points, visibility_matrix
@@ -157,7 +158,8 @@ class LosResult:
 
 
 def los_clustering(structured: StructuredCloud, planes: np.ndarray, config: "ClusterConfig",
-                   rng: np.random.Generator, progress: Progress | None = None) -> LosResult:
+                   rng: np.random.Generator, progress: Progress | None = None,
+                   deadline: Deadline | None = None) -> LosResult:
     """LoS clustering of O_s (see module doc); stages timed as clustering.affinity/eigen/k_search."""
     progress = progress or Progress(quiet=True)
     with progress.stage("clustering.affinity"):
@@ -165,7 +167,7 @@ def los_clustering(structured: StructuredCloud, planes: np.ndarray, config: "Clu
                                         config.n_samples, rng)
         surface = approximate_surface(structured, planes, config.shape_radius)
         views = view_points(structured, planes, samples, config.inset, config.margin)
-        affinity = visibility_matrix(surface, views, config.normal_tol)
+        affinity = visibility_matrix(surface, views, config.normal_tol, deadline)
     with progress.stage("clustering.eigen"):
         k_max = min(config.k_max, len(samples))
         embedding = spectral_embedding(affinity, k_max, config.laplacian, rng)

@@ -23,11 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from polysim.errors import PolysimError
-from polysim.solvers.exact import ExactConfig, solve_cluster
+from polysim.solvers.exact import ExactConfig, solve
 from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES, build_problems
 from polysim.stages.clustering import ClusterConfig, cluster
 from polysim.stages.structure import StructuredCloud
 from polysim.stages.volume import VolumeConfig
+from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
 
 
@@ -50,11 +51,12 @@ class PartsResult:
 def parts_clustering(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig,
                      rng: np.random.Generator, progress: Progress | None = None,
                      volume: VolumeConfig = VolumeConfig(), margin: float = MARGIN,
-                     max_object_planes: int = MAX_OBJECT_PLANES) -> PartsResult:
+                     max_object_planes: int = MAX_OBJECT_PLANES, deadline: Deadline | None = None) -> PartsResult:
     """Parts clustering of O_s (see module doc); stages timed as clustering.volume/.solve/.assign.
     ``config`` is taken for the shared signature of the methods: none of its settings apply;
     ``volume``, ``margin`` and ``max_object_planes`` are the pipeline's (``Config``), so the problems
-    are the ones it would build: the whole object up to that many planes, else WCSEG clusters."""
+    are the ones it would build: the whole object up to that many planes, else WCSEG clusters.
+    Within ``deadline`` the exact solver stops early (``polysim.solvers.exact.solve_detailed``)."""
     progress = progress or Progress(quiet=True)
     pts = structured.points
     diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
@@ -63,12 +65,17 @@ def parts_clustering(structured: StructuredCloud, planes: np.ndarray, config: Cl
         groups = [(-1, np.ones(len(pts), dtype=bool), np.arange(len(planes), dtype=np.int64))]
     else:
         with progress.stage("clustering.split"):
-            split = cluster(structured, planes, ClusterConfig(method="wcseg"), rng)
+            split = cluster(structured, planes, ClusterConfig(method="wcseg"), rng, deadline=deadline)
         groups = [(c, split.labels == c, split.plane_sets[c]) for c in range(split.count)]
     with progress.stage("clustering.volume"):
         problems = build_problems(structured, planes, groups, volume, margin, diag)
     with progress.stage("clustering.solve"):
-        parts = [part for problem in problems for part in solve_cluster(problem, exact)]
+        parts = [part for problem in problems for part in solve(problem, exact, deadline=deadline)]
+    if not parts and deadline is not None and deadline.hit:  # cut short: the problems' groups are the clusters
+        labels = np.zeros(len(pts), dtype=np.int64)
+        for k, (_, mask, _) in enumerate(groups):
+            labels[mask] = k
+        return PartsResult(np.unique(labels, return_inverse=True)[1].astype(np.int64), [], np.zeros(len(pts)))
     if not parts:
         raise PolysimError("clustering: the exact solver found no part to cluster by")
     with progress.stage("clustering.assign"):

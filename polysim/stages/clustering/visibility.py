@@ -35,6 +35,7 @@ from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from polysim.geometry.frames import plane_basis
 from polysim.stages.structure import StructuredCloud
+from polysim.util.deadline import Deadline, expired
 
 #: Longest trim of an overshooting segment end, in margins (a 6° segment over a ε overshoot).
 TRIM_CAP = 10.0
@@ -309,12 +310,12 @@ def pair_visibility(surface: SurfaceApproximation, views: ViewPoints, i: np.ndar
 
 
 def visibility_matrix(surface: SurfaceApproximation, views: ViewPoints,
-                      normal_tol: float = 0.02) -> np.ndarray:
+                      normal_tol: float = 0.02, deadline: Deadline | None = None) -> np.ndarray:
     """(n, n) symmetric bool affinity: lines of sight between all pairs (diagonal True).
 
     Same test as ``pair_visibility``; the normal test runs as dense blocks of rows against all
     later points (two small matrix products per block) and the surviving pairs of a block go to
-    Embree as one ray batch.
+    Embree as one ray batch. Pairs not reached when ``deadline`` is spent count as not visible.
     """
     n = len(views.points)
     vis = np.eye(n, dtype=bool)
@@ -325,6 +326,8 @@ def visibility_matrix(surface: SurfaceApproximation, views: ViewPoints,
     pts = views.points - views.points.mean(axis=0)
     sq = np.einsum("ij,ij->i", pts, pts)
     for r0 in range(0, n - 1, block):
+        if expired(deadline):
+            break
         rows = everything[r0:r0 + block]
         cols = everything[r0 + 1:]
         gap2 = sq[rows, None] + sq[None, cols] - 2.0 * (pts[rows] @ pts[cols].T)

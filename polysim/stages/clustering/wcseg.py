@@ -25,6 +25,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
 from polysim.stages.structure import PLANAR, StructuredCloud
 from polysim.stages.clustering.los import proportional_resample
@@ -172,7 +173,8 @@ class WcsegResult:
 
 
 def wcseg_clustering(structured: StructuredCloud, planes: np.ndarray, config: "ClusterConfig",
-                     rng: np.random.Generator, progress: Progress | None = None) -> WcsegResult:
+                     rng: np.random.Generator, progress: Progress | None = None,
+                     deadline: Deadline | None = None) -> WcsegResult:
     """WCSEG of O_s (see module doc); stages timed as clustering.oversegment/.visibility/.merge."""
     progress = progress or Progress(quiet=True)
     pts = structured.points
@@ -189,7 +191,7 @@ def wcseg_clustering(structured: StructuredCloud, planes: np.ndarray, config: "C
         samples = proportional_resample(pts, patch, config.n_samples, rng)
         surface = approximate_surface(structured, planes, config.shape_radius)
         views = view_points(structured, planes, samples, config.inset, config.margin)
-        affinity = visibility_matrix(surface, views, config.normal_tol)
+        affinity = visibility_matrix(surface, views, config.normal_tol, deadline)
         onehot = np.zeros((len(samples), n_patch))
         onehot[np.arange(len(samples)), patch[samples]] = 1.0
         vis = onehot.T @ (affinity.astype(np.float64) @ onehot)
