@@ -15,8 +15,7 @@ from polysim.geometry.cloud import PointCloud
 from polysim.solvers.exact import solve_detailed
 from polysim.stages.clustering.visibility import approximate_surface, view_points, visibility_matrix
 from polysim.util.deadline import Deadline
-from structured_fixtures import solid_structured
-from test_exact import true_problem
+from polysim.evaluation.structured import solid_structured, true_problem
 
 
 class Ticks:
