@@ -1,7 +1,8 @@
 """The one reader and writer of ``<name>.polytopes.json``, polysim's result file (docs/design.md).
 
 Schema 1: ``{"schema": 1, "units": str, "polytopes": [{"planes", "vertices", "faces", "score",
-"cluster"}, ...], "timings": {stage: seconds}, "config": {...}}``. Planes are rows ``nx ny nz d``
+"cluster"}, ...], "timings": {stage: seconds}, "config": {...}, "fidelity": {...}}`` (fidelity:
+the parts against their input, ``polysim.checks.fidelity.Fidelity.to_dict``, when measured). Planes are rows ``nx ny nz d``
 (unit outward normal, inside ``n·x <= d``), faces outward-wound triangles into ``vertices``.
 """
 
@@ -23,8 +24,10 @@ SCHEMA = 1
 SUFFIX = ".polytopes.json"
 
 
-def dumps(polytopes: Sequence, units: str, timings: Mapping[str, float], config: dict) -> str:
-    """The file's text for parts with ``planes``, ``vertices``, ``faces``, ``score`` and ``cluster``."""
+def dumps(polytopes: Sequence, units: str, timings: Mapping[str, float], config: dict,
+          fidelity: dict | None = None) -> str:
+    """The file's text for parts with ``planes``, ``vertices``, ``faces``, ``score`` and ``cluster``;
+    ``fidelity``: the parts' measures against their input (``polysim.checks.fidelity``), if known."""
     doc = {
         "schema": SCHEMA,
         "units": units,
@@ -41,6 +44,8 @@ def dumps(polytopes: Sequence, units: str, timings: Mapping[str, float], config:
         "timings": {k: float(v) for k, v in timings.items()},
         "config": config,
     }
+    if fidelity is not None:
+        doc["fidelity"] = fidelity
     return json.dumps(doc, indent=1, sort_keys=False) + "\n"
 
 
