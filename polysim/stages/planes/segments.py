@@ -13,10 +13,6 @@ from polysim.stages.planes.config import PlaneConfig
 from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, local_pca,
                                            _moments, _Noise, _noise, _normal_sums, _orient, _refit)
 
-#: Share of the smaller of two parallel supports within 2ε along the normal that must lie over the
-#: other (within two point spacings in the plane) for the two to be one noisy sheet (``_merge``).
-INTERLEAVED = 0.5
-
 
 @dataclass(frozen=True)
 class _Context:
@@ -139,7 +135,7 @@ def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
 
 
 def _merge(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eqs: np.ndarray, eps: float,
-           noise: _Noise, gate: _Gate, cfg: PlaneConfig, spacing: float | None = None) -> np.ndarray:
+           noise: _Noise, gate: _Gate, cfg: PlaneConfig) -> np.ndarray:
     """Group index per plane after merging near-coplanar, same-facing planes (transitively).
 
     Two planes (rows of ``eqs``, supports given by ``labels``) merge when their outward normals are
@@ -150,13 +146,7 @@ def _merge(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eqs: np.
     plane's normal.
     The test sees the whole supports, so narrow, far-apart strips of one face (a table's legs, a
     roof's eaves), whose separate position fits tilt by a degree or two, still merge; parallel
-    faces ε apart do not, nor two perpendicular strips that a tilted plane would pass through.
-
-    Given the point ``spacing``, two such planes also merge when their supports' means lie within
-    2ε of each other along the normal and their footprints overlap (``_interleaved``). That is one
-    noisy sheet cut in two by depth (its points split between two parallel fits); two real faces
-    side by side meet only along their common border, and two same-facing faces stacked on one
-    another are at least a wall apart with the other side's sheet between them."""
+    faces ε apart do not, nor two perpendicular strips that a tilted plane would pass through."""
     k = len(eqs)
     count, mean, scatter = _moments(points, labels, k)
     nsum = _normal_sums(normals, labels, eqs, noise, gate)
@@ -190,29 +180,7 @@ def _merge(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eqs: np.
         slack_n = (cfg.merge_distance * 3.0) ** 2 * (noise.normal**2 + noise.bias**2) + 9.0 / np.maximum(info, 1e-300)
         for a in (i, j):  # the two ends of every pair
             ok &= 1.0 - np.einsum("pa,pa->p", n, own_n[a]) ** 2 <= slack_n[a]
-    if spacing is not None:
-        # 2ε: the noise of a sheet measured on its split halves is about half its real noise
-        near = ~ok & (np.abs(np.einsum("pa,pa->p", n, mean[i] - mean[j])) <= 2.0 * eps)
-        ok[near] = _interleaved(points, labels, n[near], i[near], j[near], spacing)
     return _components(k, i[ok], j[ok])
-
-
-def _interleaved(points: np.ndarray, labels: np.ndarray, normals: np.ndarray, i: np.ndarray, j: np.ndarray,
-                 spacing: float) -> np.ndarray:
-    """(pairs,) bool: seen along the normal ``normals[p]``, at least ``INTERLEAVED`` of the smaller
-    support of planes i[p], j[p] lies within two point spacings of the other support. In-plane
-    distances, not the k-NN graph: when the noise exceeds the spacing, a point's nearest
-    neighbours are the ones at its own depth."""
-    order = np.argsort(labels, kind="stable")
-    starts = np.searchsorted(labels[order], np.arange(labels.max() + 2))
-    out = np.zeros(len(i), dtype=bool)
-    for p, (a, b) in enumerate(zip(i, j)):  # loop over candidate pairs (few: parallel and close)
-        sa, sb = order[starts[a]:starts[a + 1]], order[starts[b]:starts[b + 1]]
-        small, big = (sa, sb) if len(sa) <= len(sb) else (sb, sa)
-        frame = plane_basis(normals[p])
-        dist, _ = cKDTree(points[big] @ frame.T).query(points[small] @ frame.T, distance_upper_bound=2.0 * spacing)
-        out[p] = np.mean(np.isfinite(dist)) >= INTERLEAVED
-    return out
 
 
 def _angle_spread(normals: np.ndarray, rows: np.ndarray, cols: np.ndarray, signed: bool) -> float:
@@ -329,16 +297,10 @@ def _merged_planes(ctx: _Context, segments: list[np.ndarray], pieces: list[np.nd
         seg_eqs[s] = (*nrm, d)
         labels[members] = s
     noise = _noise(ctx.points, ctx.outward, labels, seg_eqs, ctx.side)
-    eqs = _refit(ctx.points, labels, seg_eqs, None, ctx.outward, noise, ctx.side)
-    group = np.arange(len(segments))
-    for _ in range(2):  # the second pass sees the noise of the sheets the first one put back together
-        step = _merge(ctx.points, ctx.outward, labels, eqs, eps, noise, ctx.side, ctx.config, ctx.spacing)
-        group = step[group]
-        labels = np.where(labels >= 0, step[np.maximum(labels, 0)], -1)
-        eqs = _refit(ctx.points, labels, eqs[np.unique(step, return_index=True)[1]], None, ctx.outward, noise,
-                     ctx.side)
-        noise = _noise(ctx.points, ctx.outward, labels, eqs, ctx.side)
-        eps = max(eps, float(np.clip(ctx.config.noise_multiple * noise.position, ctx.config.epsilon,
-                                     ctx.config.max_epsilon)))
+    seg_eqs = _refit(ctx.points, labels, seg_eqs, None, ctx.outward, noise, ctx.side)
+    group = _merge(ctx.points, ctx.outward, labels, seg_eqs, eps, noise, ctx.side, ctx.config)
+    labels = np.where(labels >= 0, group[np.maximum(labels, 0)], -1)
+    eqs = _refit(ctx.points, labels, seg_eqs[np.unique(group, return_index=True)[1]], None, ctx.outward, noise,
+                 ctx.side)
     keep = (np.bincount(group, ~is_piece) > 0) | (np.bincount(group, is_piece) >= 2)
     return _compact(labels, eqs, keep)
