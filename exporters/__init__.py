@@ -18,12 +18,14 @@ from polysim.errors import PolysimError
 
 from .common import ASSETS, Prepared, prepare
 from .files import check_writable, safe_name
-from .gltf import planned_gltf, write_gltf, write_prepared_gltf
+from polysim.atomic import staged_output
+
+from .gltf import planned_gltf, write_prepared_gltf
 from .inertia import MassProperties, union_mass_properties, union_mesh
-from .mjcf import planned_mjcf, write_mjcf, write_prepared_mjcf
+from .mjcf import planned_mjcf, write_prepared_mjcf
 from .options import ExportOptions
 from .parts import read_parts
-from .urdf import planned_urdf, visual_file, write_prepared_urdf, write_urdf
+from .urdf import planned_urdf, visual_file, write_prepared_urdf
 
 FORMATS = ("mjcf", "urdf", "gltf")
 
@@ -66,14 +68,43 @@ def export(
         raise PolysimError(f"unknown export format(s) {unknown or formats}; choose from {', '.join(FORMATS)}")
     outdir = Path(outdir)
     prep = prepare(parts, name, options)
-    check_writable(_planned(prep, outdir, formats, options), options.overwrite)
-    written: dict[str, Path] = {}
-    if "mjcf" in formats:
-        written.update(write_prepared_mjcf(prep, outdir, options))
-    if "urdf" in formats:
-        written.update(write_prepared_urdf(prep, outdir, options, parts="mjcf" not in formats))
-    if "gltf" in formats:
-        written.update(write_prepared_gltf(prep, outdir, options))
-    if "mjcf" in formats or "urdf" in formats:
-        written["assets"] = outdir / ASSETS
+    check_writable(_planned(prep, outdir, formats, options), options.overwrite, outdir)
+    # an older run's part files beyond the new count go too: the folder never mixes two runs
+    stale = sorted((outdir / ASSETS).glob(f"{prep.base}_part*.{options.mesh_format}")) if options.overwrite else []
+    with staged_output(outdir, stale) as stage:
+        written: dict[str, Path] = {}
+        if "mjcf" in formats:
+            written.update(write_prepared_mjcf(prep, stage, options))
+        if "urdf" in formats:
+            written.update(write_prepared_urdf(prep, stage, options, parts="mjcf" not in formats))
+        if "gltf" in formats:
+            written.update(write_prepared_gltf(prep, stage, options))
+        if "mjcf" in formats or "urdf" in formats:
+            written["assets"] = stage / ASSETS
+        written = {key: outdir / path.relative_to(stage) for key, path in written.items()}
     return written
+
+
+def write_mjcf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
+               options: ExportOptions = ExportOptions()) -> dict[str, Path]:
+    """Write ``<name>.xml``, ``scene.xml`` and ``assets/<name>_partNN.<fmt>`` into ``outdir``.
+
+    Returns ``{"mjcf": object file, "mjcf_scene": scene file}``.
+    """
+    written = export(parts, outdir, name, ("mjcf",), options)
+    return {key: written[key] for key in ("mjcf", "mjcf_scene")}
+
+
+def write_urdf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
+               options: ExportOptions = ExportOptions()) -> dict[str, Path]:
+    """Write ``<name>.urdf``, the part meshes and ``assets/<name>_visual.obj`` into ``outdir``.
+
+    Returns ``{"urdf": path}``.
+    """
+    return {"urdf": export(parts, outdir, name, ("urdf",), options)["urdf"]}
+
+
+def write_gltf(parts: Sequence[trimesh.Trimesh], outdir, name: str,
+               options: ExportOptions = ExportOptions()) -> dict[str, Path]:
+    """Write ``<name>.glb`` into ``outdir``. Returns ``{"gltf": path}``."""
+    return {"gltf": export(parts, outdir, name, ("gltf",), options)["gltf"]}

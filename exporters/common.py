@@ -9,7 +9,6 @@ from typing import Sequence
 import numpy as np
 import trimesh
 
-from polysim.errors import PolysimError
 
 from .files import atomic_write, display_name, mesh_bytes, part_names, safe_name
 from .hulls import prepare_parts
@@ -42,10 +41,6 @@ class Prepared:
 
 def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions) -> Prepared:
     """Hull (optionally) and check the parts, name them, and compute the union's mass properties."""
-    if options.mesh_format not in ("obj", "stl"):
-        raise PolysimError(f"mesh format must be 'obj' or 'stl', got {options.mesh_format!r}")
-    if options.condim not in (1, 3, 4, 6):
-        raise PolysimError(f"condim must be 1, 3, 4 or 6, got {options.condim}")
     ready = prepare_parts(parts, hull=options.hull)
     base = safe_name(name)
     mass = union_mass_properties(ready, density=options.density, mass=options.mass)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import re
 import unicodedata
 from pathlib import Path
 from typing import Iterable
 
-from polysim.atomic import atomic_write
+from polysim.atomic import atomic_write, unsafe_outputs
 from polysim.errors import PolysimError
 
 __all__ = ["atomic_write", "check_writable", "display_name", "mesh_bytes", "part_names", "safe_name"]
@@ -39,12 +40,21 @@ def display_name(name: str, default: str = "object") -> str:
     return cleaned or default
 
 
-def check_writable(paths: Iterable[Path], overwrite: bool) -> None:
-    """Refuse to replace existing outputs unless ``overwrite``; called before anything is written."""
-    existing = [str(p) for p in paths if Path(p).exists()]
+def check_writable(paths: Iterable[Path], overwrite: bool, outdir: Path | None = None) -> None:
+    """Refuse to replace existing outputs unless ``overwrite`` (a dangling symlink at an output path
+    is an existing output), and refuse outputs that a symlink inside ``outdir`` would send outside it;
+    called before anything is written."""
+    paths = [Path(p) for p in paths]
+    if outdir is not None:
+        escaping = unsafe_outputs(paths, Path(outdir))
+        if escaping:
+            raise PolysimError(f"{escaping[0].parent}: a symlink that leads outside the output folder; "
+                               "remove it or choose another folder")
+    existing = [str(p) for p in paths if os.path.lexists(p)]
     if existing and not overwrite:
         more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
-        raise PolysimError(f"{existing[0]}: output exists{more}; pass overwrite=True (--overwrite)")
+        raise PolysimError(f"{existing[0]}: output exists{more}; pass overwrite=True to replace it",
+                           cli=f"{existing[0]}: output exists{more}; pass --overwrite to replace it")
 
 
 def mesh_bytes(mesh, fmt: str, name: str = "part") -> bytes:

@@ -20,7 +20,7 @@ import numpy as np
 import trimesh
 
 from .common import Prepared, prepare
-from .files import atomic_write, check_writable
+from .files import atomic_write
 from .inertia import union_mesh
 from .options import ExportOptions
 
@@ -146,12 +146,3 @@ def write_prepared_gltf(prep: Prepared, outdir: Path, options: ExportOptions) ->
     paths = planned_gltf(prep, outdir, options)
     atomic_write(paths["gltf"], glb_bytes(*gltf_document(prep, options)))
     return paths
-
-
-def write_gltf(
-    parts: Sequence[trimesh.Trimesh], outdir, name: str, options: ExportOptions = ExportOptions()
-) -> dict[str, Path]:
-    """Write ``<name>.glb`` into ``outdir``. Returns ``{"gltf": path}``."""
-    prep = prepare(parts, name, options)
-    check_writable(planned_gltf(prep, Path(outdir), options).values(), options.overwrite)
-    return write_prepared_gltf(prep, Path(outdir), options)

@@ -14,7 +14,7 @@ import trimesh
 from lxml import etree
 
 from .common import ASSETS, Prepared, body_position, fmt_floats, prepare, write_part_files
-from .files import atomic_write, check_writable
+from .files import atomic_write
 from .options import ExportOptions
 
 
@@ -95,17 +95,3 @@ def write_prepared_mjcf(prep: Prepared, outdir: Path, options: ExportOptions,
     atomic_write(paths["mjcf"], object_xml(prep, options))
     atomic_write(paths["mjcf_scene"], scene_xml(prep, paths["mjcf"].name, options))
     return paths
-
-
-def write_mjcf(
-    parts: Sequence[trimesh.Trimesh], outdir, name: str, options: ExportOptions = ExportOptions()
-) -> dict[str, Path]:
-    """Write ``<name>.xml``, ``scene.xml`` and ``assets/<name>_partNN.<fmt>`` into ``outdir``.
-
-    Returns ``{"mjcf": object file, "mjcf_scene": scene file}``.
-    """
-    prep = prepare(parts, name, options)
-    outdir = Path(outdir)
-    check_writable([*planned_mjcf(prep, outdir, options).values(),
-                    *(outdir / a for a in prep.asset_files(options.mesh_format))], options.overwrite)
-    return write_prepared_mjcf(prep, outdir, options)

@@ -10,7 +10,7 @@ import trimesh
 from lxml import etree
 
 from .common import ASSETS, Prepared, fmt_floats, prepare, write_part_files
-from .files import atomic_write, check_writable, mesh_bytes
+from .files import atomic_write, mesh_bytes
 from .inertia import union_mesh
 from .options import ExportOptions
 
@@ -57,17 +57,3 @@ def write_prepared_urdf(prep: Prepared, outdir: Path, options: ExportOptions,
     atomic_write(Path(outdir) / visual_file(prep), mesh_bytes(union_mesh(prep.parts), "obj", prep.base))
     atomic_write(paths["urdf"], urdf_xml(prep, options))
     return paths
-
-
-def write_urdf(
-    parts: Sequence[trimesh.Trimesh], outdir, name: str, options: ExportOptions = ExportOptions()
-) -> dict[str, Path]:
-    """Write ``<name>.urdf``, the part meshes and ``assets/<name>_visual.obj`` into ``outdir``.
-
-    Returns ``{"urdf": path}``.
-    """
-    prep = prepare(parts, name, options)
-    outdir = Path(outdir)
-    check_writable([*planned_urdf(prep, outdir, options).values(), outdir / visual_file(prep),
-                    *(outdir / a for a in prep.asset_files(options.mesh_format))], options.overwrite)
-    return write_prepared_urdf(prep, outdir, options)

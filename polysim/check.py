@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from exporters.common import fmt_floats as _fmt
 
-from .errors import PolysimError
+from .errors import PolysimError, printable
 from .polytope import Polytope
 
 ORIENTATIONS = ("flat", "edge", "corner", "random")
@@ -182,7 +182,7 @@ def asset_from_mujoco(path: Path) -> Asset:
         spec.compiler.fusestatic = False  # URDF links stay bodies, with their inertials
         model = spec.compile()
     except Exception as exc:
-        raise PolysimError(f"{path}: MuJoCo cannot compile it: {str(exc).splitlines()[0]}") from exc
+        raise PolysimError(f"{path}: MuJoCo cannot compile it: {' '.join(str(exc).split())}") from exc
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     # express everything in the frame of the free body when there is one (the object's own frame)
@@ -538,7 +538,8 @@ class CheckReport:
         return _jsonable(out)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False)
+        # ASCII-only, and DEL (which json leaves raw) escaped too: names from the file cannot drive a terminal
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False).replace("\x7f", "\\u007f")
 
     def table(self) -> str:
         """A readable summary: one line per part and per drop, then the failures."""
@@ -563,7 +564,7 @@ class CheckReport:
         lines += [f"  - {msg}" for msg in problems]
         lines += [f"  - warning: {p.name}: {w}" for p in self.parts for w in p.warnings]
         lines.append("PASS" if self.passed else "FAIL")
-        return "\n".join(lines)
+        return "\n".join(printable(line) for line in lines)  # names come from the file: no escapes
 
 
 def _jsonable(value):

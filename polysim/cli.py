@@ -13,6 +13,7 @@ import sys
 from importlib import import_module
 
 from . import __version__
+from .atomic import PENDING
 from .errors import PolysimError
 
 # Subcommands, in the order --help lists them.
@@ -43,11 +44,13 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
-    raise Terminated()
+    PENDING.append(Terminated())
+    raise PENDING[-1]
 
 
 def _on_sigint(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
-    raise Interrupted()
+    PENDING.append(Interrupted())  # kept: a library that swallows the exception cannot lose the signal
+    raise PENDING[-1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,10 +61,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     previous = {sig: signal.signal(sig, handler)
                 for sig, handler in ((signal.SIGTERM, _on_sigterm), (signal.SIGINT, _on_sigint))}
+    PENDING.clear()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        if PENDING:  # a signal whose exception something swallowed still ends the run
+            raise PENDING[0]
+        return code
     except PolysimError as exc:
-        print(f"polysim: error: {exc}", file=sys.stderr)
+        print(f"polysim: error: {exc.cli}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("polysim: interrupted", file=sys.stderr)

@@ -1,11 +1,36 @@
-"""The one error type polysim lets escape: a clear, one-line message for bad input."""
+"""The one error type polysim lets escape (a clear, one-line message for bad input), and the one
+helper that makes text from a file or a path safe to print on a terminal."""
 
 from __future__ import annotations
+
+import re
+
+# C0/C1 controls, DEL, and the Unicode line/paragraph separators and bidi overrides: a file or path
+# holding them could retitle or clear the terminal, hide text, or split a one-line message.
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u200e\u200f\u202a-\u202e\u2066-\u2069\ud800-\udfff]")
+
+
+def _escape(match: re.Match) -> str:
+    code = ord(match.group())
+    return f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}"
+
+
+def printable(text: object) -> str:
+    """``text`` with every control character shown as an escape (``\\x1b``, ``\\n``, ``\\u202e``), so
+    printing it can neither drive the terminal nor break a line. Multi-line reports apply it per line."""
+    return _UNPRINTABLE.sub(_escape, str(text))
 
 
 class PolysimError(Exception):
     """Bad input or an impossible request. The message is one line and names the file and problem.
 
     The CLI prints ``polysim: error: <message>`` and exits with status 2; any other exception
-    escaping polysim is a bug.
+    escaping polysim is a bug. The message is passed through ``printable`` here, so a file name or a
+    name read from a file can never add a line or a terminal escape to it. ``cli`` is the wording
+    the command line prints when it differs (it names options, not parameters).
     """
+
+    def __init__(self, message: object = "", cli: object = None) -> None:
+        super().__init__(printable(message))
+        #: the same message in the command line's words (``--overwrite`` for ``overwrite=True``)
+        self.cli = printable(cli) if cli is not None else str(self)

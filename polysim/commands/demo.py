@@ -6,6 +6,7 @@ import argparse
 from importlib import resources
 from pathlib import Path
 
+from ..errors import printable
 from .reconstruct import add_arguments, reconstruct_to
 
 DEMO_FILE = "l_bracket_scan.ply"
@@ -49,5 +50,5 @@ def demo_input() -> Path:
 def run(args: argparse.Namespace) -> int:
     args.overwrite = True  # the demo folder is ours: rerunning it replaces the previous run
     code = reconstruct_to(demo_input(), args.output, args, name="l_bracket")
-    print(f"demo output written to {args.output.resolve()}")
+    print(f"demo output written to {printable(args.output.resolve())}")
     return code

@@ -36,6 +36,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from exporters import ExportOptions, export, read_parts
+    from polysim.errors import printable
 
     parts = read_parts(args.parts)
     name = args.name or args.parts.name.split(".")[0] or "object"
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
     )
     written = export(parts, args.output, name, formats=args.formats, options=options)
-    print(f"{len(parts)} parts from {args.parts}")
+    print(f"{len(parts)} parts from {printable(args.parts)}")
     for key, path in written.items():
-        print(f"  {key:10s} {path}")
+        print(f"  {key:10s} {printable(path)}")
     return 0

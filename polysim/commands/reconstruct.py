@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from ..errors import PolysimError
+from ..errors import PolysimError, printable
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
 
@@ -85,6 +85,8 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
     try:
         from exporters import ExportOptions, export
         from exporters.files import check_writable, safe_name
+
+        from ..atomic import check_output_folder, staged_output
     except ImportError as exc:
         raise PolysimError(f"the exporters package is not importable ({exc}); reinstall polysim") from exc
 
@@ -92,36 +94,42 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
     stem = safe_name(title)
     json_path = outdir / f"{stem}.polytopes.json"
     preview_path = outdir / f"{stem}.preview.png"
-    # Refuse before the (long) reconstruction: nothing is computed or written when an output exists.
+    # Refuse before the (long) reconstruction: nothing is computed or written when an output exists
+    # or the folder cannot be written.
     planned = [json_path, *([] if args.no_preview else [preview_path]), *planned_assets(outdir, stem, formats)]
-    check_writable(planned, args.overwrite)
+    check_output_folder(outdir)
+    check_writable(planned, args.overwrite, outdir)
     progress = Progress(quiet=args.quiet)
     result = reconstruct(input_path, config, seed=args.seed, progress=progress)
-    written = {}
-    if formats:
-        with progress.stage("export"):
-            written = export(result.meshes(), outdir, title, formats=formats,
-                             options=ExportOptions(overwrite=args.overwrite))
-    result.write_json(json_path, timings=args.timings)
-    if not args.no_preview:
-        with progress.stage("preview"):
-            from ..preview import render_preview
+    # Everything (assets, JSON, preview) is staged and moved in together after the check: an
+    # interrupted or failed run leaves nothing, and --overwrite never mixes two runs' files.
+    stale = [*planned, preview_path] if args.overwrite else []
+    with staged_output(outdir, stale) as stage:
+        written = {}
+        if formats:
+            with progress.stage("export"):
+                written = export(result.meshes(), stage, title, formats=formats, options=ExportOptions(overwrite=True))
+        result.write_json(stage / json_path.name, timings=args.timings)
+        if not args.no_preview:
+            with progress.stage("preview"):
+                from ..preview import render_preview
 
-            render_preview(preview_path, result.cloud.points, result.meshes())
-    report = None
-    if not getattr(args, "no_check", False):
-        with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
-            from ..check import quick_check
+                render_preview(stage / preview_path.name, result.cloud.points, result.meshes())
+        report = None
+        if not getattr(args, "no_check", False):
+            with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
+                from ..check import quick_check
 
-            report = quick_check(result.meshes())
-        if not args.quiet:
-            print(report.table())
+                report = quick_check(result.meshes())
+        written = {key: outdir / path.relative_to(stage) for key, path in written.items()}
+    if report is not None and not args.quiet:
+        print(report.table())
     print(summary(result, input_path, report))
-    print(f"  json     {json_path}")
+    print(f"  json     {printable(json_path)}")
     if not args.no_preview:
-        print(f"  preview  {preview_path}")
+        print(f"  preview  {printable(preview_path)}")
     for key, path in written.items():
-        print(f"  {key:8s} {path}")
+        print(f"  {key:8s} {printable(path)}")
     return 0
 
 
@@ -166,7 +174,7 @@ def summary(result, input_path, check=None) -> str:
         verdict = "PASS" if check.passed else f"FAIL ({len(failures)} problem(s): {'; '.join(failures[:3])})"
         lines.append(f"  check    {verdict} [quick MuJoCo check: {len(check.parts)} part(s), "
                      f"{len(check.drops)} drop(s)]")
-    return "\n".join(lines)
+    return "\n".join(printable(line) for line in lines)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,310 @@
+"""A hostile tester's second round (issue 20): terminal escapes, symlinks in the output folder,
+all-or-nothing outputs under signals and a full disk, numeric options, unwritable output folders.
+
+The promise under test: a correct result or one line ``polysim: error: <file>: <problem>`` with exit
+status 2, nothing written, and no control character from a file or a path echoed raw.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from exporters import ExportOptions, export  # noqa: E402
+from polysim.cli import main  # noqa: E402
+from polysim.errors import PolysimError, printable  # noqa: E402
+from polysim.io import save_ply  # noqa: E402
+from polysim.shapes import get_solid, sample_surface  # noqa: E402
+
+ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
+TIMEOUT = 180
+ESCAPE = "\x1b]0;PWNED\x07\x1b[2J\x1b[31m"
+
+
+def _parts():
+    return [p.mesh() for p in get_solid("two_boxes").parts]
+
+
+def _cli(args, capsys) -> tuple[int, str, str]:
+    code = main([str(a) for a in args])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _one_line_error(code: int, err: str) -> str:
+    assert code == 2, err
+    assert err.endswith("\n") and err.count("\n") == 1, err
+    assert err.startswith("polysim: error: ") and "Traceback" not in err
+    return err
+
+
+def _no_control(text: str) -> None:
+    bad = [c for c in text if (ord(c) < 32 and c != "\n") or 0x7f <= ord(c) < 0xa0]
+    assert not bad, repr(text)
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory) -> Path:
+    cloud = sample_surface(get_solid("two_boxes"), 4000, noise=0.002, random_state=0)
+    return save_ply(tmp_path_factory.mktemp("scan") / "boxes.ply", cloud.points, cloud.normals)
+
+
+# ---------------------------------------------------------------------------------- escapes
+def test_printable_escapes_every_control_character():
+    text = printable("a" + ESCAPE + "b\nc\r\u202eevil\u2028\x9b")
+    _no_control(text)
+    assert "\n" not in text and "\u202e" not in text and "\u2028" not in text
+    assert text.startswith("a\\x1b]0;PWNED\\x07") and "b\\x0ac" in text
+    assert str(PolysimError("x\ny\x1b[2J")) == "x\\x0ay\\x1b[2J"
+
+
+def test_check_does_not_echo_terminal_escapes_from_geom_names(tmp_path, capsys):
+    mjcf = tmp_path / "evil.xml"
+    refs = "".join(f"&#{ord(c)};" if ord(c) < 32 else c for c in ESCAPE)  # XML character references
+    mjcf.write_text(f'<mujoco><asset><mesh name="m" vertex="0 0 0 1 0 0 0 1 0 0 0 1"/></asset><worldbody><body>'
+                    f'<freejoint/><geom name="a{refs}\x7f\x9b\u202e" type="mesh" mesh="m"/></body></worldbody></mujoco>',
+                    encoding="utf-8")
+    code, out, err = _cli(["check", mjcf, "--quick"], capsys)
+    assert code == 0, err
+    _no_control(out + err)
+    assert "\u202e" not in out and "a\\x1b]0;PWNED\\x07\\x1b[2J" in out and "\\x7f\\x9b\\u202e" in out
+    code, out, err = _cli(["check", mjcf, "--quick", "--json"], capsys)
+    assert code == 0, err
+    _no_control(out + err)
+    assert json.loads(out)["parts"][0]["name"] == "a" + ESCAPE + "\x7f\x9b\u202e"
+
+
+def test_a_newline_in_a_file_name_keeps_the_error_on_one_line(tmp_path, capsys):
+    bad = tmp_path / f"two\nlines{ESCAPE}.ply"
+    bad.write_text("ply\nformat ascii 1.0\nelement vertex 99\nend_header\n1 2 3\n")
+    for command in (["reconstruct", bad, "-o", tmp_path / "out", "--quiet"], ["export", bad, "-o", tmp_path / "out"],
+                    ["check", bad]):
+        code, out, err = _cli(command, capsys)
+        _one_line_error(code, err)
+        _no_control(err)
+        assert "two\\x0alines\\x1b]0;PWNED" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_export_prints_output_paths_escaped(tmp_path, capsys):
+    parts = tmp_path / "in" / "parts.glb"
+    export(_parts(), parts.parent, "parts", formats=("gltf",))
+    out = tmp_path / f"out\n{ESCAPE}"
+    code, stdout, err = _cli(["export", parts, "-o", out], capsys)
+    assert code == 0, err
+    _no_control(stdout)
+    assert (out / "parts.glb").is_file()
+
+
+def test_mujoco_include_errors_are_not_cut(tmp_path, capsys):
+    mjcf = tmp_path / "inc.xml"
+    mjcf.write_text('<mujoco>\n<include file="missing.xml"/>\n<worldbody><geom type="box" size="1 1 1"/>'
+                    '</worldbody></mujoco>')
+    code, _, err = _cli(["check", mjcf], capsys)
+    _one_line_error(code, err)
+    assert "missing.xml" in err and "include" in err
+
+
+# ---------------------------------------------------------------------------------- symlinks
+def test_a_symlink_inside_the_output_folder_cannot_send_files_outside(tmp_path, capsys):
+    parts = tmp_path / "in" / "parts.glb"
+    export(_parts(), parts.parent, "parts", formats=("gltf",))
+    out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
+    out.mkdir()
+    elsewhere.mkdir()
+    (out / "assets").symlink_to(Path("..") / "elsewhere")
+    for overwrite in ([], ["--overwrite"]):
+        code, _, err = _cli(["export", parts, "-o", out, *overwrite], capsys)
+        _one_line_error(code, err)
+        assert "symlink" in err and "outside the output folder" in err
+        assert list(elsewhere.iterdir()) == [] and sorted(p.name for p in out.iterdir()) == ["assets"]
+    with pytest.raises(PolysimError, match="symlink"):
+        export(_parts(), out, "parts", options=ExportOptions(overwrite=True))
+    assert list(elsewhere.iterdir()) == []
+
+
+def test_a_dangling_symlink_at_an_output_path_is_an_existing_output(tmp_path, capsys):
+    parts = tmp_path / "in" / "parts.glb"
+    export(_parts(), parts.parent, "parts", formats=("gltf",))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "parts.glb").symlink_to(tmp_path / "nowhere.glb")
+    code, _, err = _cli(["export", parts, "-o", out, "--formats", "gltf"], capsys)
+    _one_line_error(code, err)
+    assert "output exists" in err and "--overwrite" in err and "overwrite=True" not in err
+    assert (out / "parts.glb").is_symlink() and not (tmp_path / "nowhere.glb").exists()
+    with pytest.raises(PolysimError, match="overwrite=True") as caught:  # the API's own words
+        export(_parts(), out, "parts", formats=("gltf",))
+    assert "--overwrite" not in str(caught.value)
+    code, _, err = _cli(["export", parts, "-o", out, "--formats", "gltf", "--overwrite"], capsys)
+    assert code == 0, err  # the link itself is replaced, never followed
+    assert not (out / "parts.glb").is_symlink() and not (tmp_path / "nowhere.glb").exists()
+
+
+# ------------------------------------------------------------------------- unwritable output
+def test_an_output_path_that_is_a_file_is_refused_before_the_reconstruction(scan, tmp_path, capsys, monkeypatch):
+    import polysim.pipeline
+
+    def never(*args, **kwargs):
+        raise AssertionError("the reconstruction ran")
+
+    monkeypatch.setattr(polysim.pipeline, "reconstruct", never)
+    target = tmp_path / "taken"
+    target.write_text("mine")
+    for command in (["reconstruct", scan, "-o", target], ["reconstruct", scan, "-o", target / "sub"]):
+        code, _, err = _cli(command, capsys)
+        _one_line_error(code, err)
+        assert "not a folder" in err
+    code, _, err = _cli(["export", scan.parent / "none.glb", "-o", target], capsys)
+    assert code == 2
+    assert target.read_text() == "mine"
+
+
+def test_a_read_only_output_folder_is_refused_before_the_reconstruction(scan, tmp_path, capsys, monkeypatch):
+    """EROFS as a read-only mount reports it (the tests may run as root, for whom chmod means nothing)."""
+    import tempfile as tempfile_module
+
+    import polysim.pipeline
+
+    monkeypatch.setattr(polysim.pipeline, "reconstruct", lambda *a, **k: pytest.fail("the reconstruction ran"))
+    real = tempfile_module.mkdtemp
+
+    def read_only(*args, dir=None, **kwargs):
+        if dir is not None and str(tmp_path) in str(dir):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(dir))
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile_module, "mkdtemp", read_only)
+    code, _, err = _cli(["reconstruct", scan, "-o", tmp_path / "out"], capsys)
+    _one_line_error(code, err)
+    assert "Read-only file system" in err and str(tmp_path / "out") in err
+    parts = tmp_path / "parts.obj"
+    parts.write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    code, _, err = _cli(["export", parts, "-o", tmp_path / "out"], capsys)
+    _one_line_error(code, err)
+    assert "Read-only file system" in err
+    assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------ all outputs or none of them
+def _polysim(*args) -> list[str]:
+    return [sys.executable, "-m", "polysim", *map(str, args)]
+
+
+def _signal_at(command: list[str], sig: int, marker: str) -> tuple[int, str]:
+    """Run ``command`` and send ``sig`` once ``marker`` appears on its stderr; (exit code, stderr)."""
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
+    seen = []
+    deadline = time.monotonic() + TIMEOUT
+    for line in proc.stderr:
+        seen.append(line)
+        if marker in line:
+            proc.send_signal(sig)
+            break
+        assert time.monotonic() < deadline, "the run never reached the marker"
+    else:
+        proc.wait(TIMEOUT)
+        pytest.fail(f"the run ended before {marker!r}: {''.join(seen)}")
+    _, rest = proc.communicate(timeout=TIMEOUT)
+    return proc.returncode, "".join(seen) + rest
+
+
+def _visible(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob("*") if not any(part.startswith(".") for part in p.relative_to(folder).parts)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("marker", ["[preview]", "[check]"])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL], ids=["TERM", "INT", "KILL"])
+def test_a_run_stopped_in_the_preview_or_the_check_leaves_nothing(scan, tmp_path, sig, marker):
+    out = tmp_path / "out"
+    code, err = _signal_at(_polysim("reconstruct", scan, "-o", out), sig, marker)
+    assert code == {signal.SIGTERM: 143, signal.SIGINT: 130}.get(sig, -sig), err
+    assert "Traceback" not in err
+    assert not out.exists()  # not even the folder: it appears, whole, by one rename
+    if sig != signal.SIGKILL:
+        assert [p.name for p in tmp_path.iterdir()] == []  # the staging folder is gone too
+    run = subprocess.run(_polysim("reconstruct", scan, "-o", out, "--quiet"), capture_output=True, text=True,
+                         env=ENV, timeout=TIMEOUT)
+    assert run.returncode == 0, run.stderr  # not refused: nothing of the stopped run is in the way
+    assert {p.suffix for p in _visible(out)} >= {".json", ".png", ".xml", ".urdf", ".glb", ".obj"}
+
+
+def test_a_swallowed_ctrl_c_at_the_preview_still_stops_the_run(scan, tmp_path, capsys, monkeypatch):
+    """A library that catches the KeyboardInterrupt raised in its code (as GL bindings can) must not
+    make polysim finish the run: the signal is remembered and ends it before anything is moved in."""
+    import polysim.preview
+
+    real = polysim.preview.render_preview
+
+    def swallowing(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs between bytecodes
+                pass
+        except BaseException:  # noqa: BLE001 - the point: a library swallows it
+            pass
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(polysim.preview, "render_preview", swallowing)
+    out = tmp_path / "out"
+    code, _, err = _cli(["reconstruct", scan, "-o", out, "--quiet"], capsys)
+    assert code == 130 and err.strip().splitlines()[-1] == "polysim: interrupted"
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def _disk_full_at(monkeypatch, suffix: str) -> None:
+    """Make every write of a ``suffix`` file fail as a full disk does (ENOSPC)."""
+    import polysim.atomic
+
+    real = polysim.atomic.atomic_write
+
+    def full(path, data):
+        if str(path).endswith(suffix):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real(path, data)
+
+    monkeypatch.setattr(polysim.atomic, "atomic_write", full)
+    for module in ("exporters.common", "exporters.mjcf", "exporters.urdf", "exporters.gltf", "polysim.pipeline"):
+        monkeypatch.setattr(f"{module}.atomic_write", full)
+
+
+@pytest.mark.parametrize("suffix", [".png", ".glb", ".obj"])
+def test_a_full_disk_is_one_line_and_overwrite_never_mixes_two_runs(scan, tmp_path, capsys, monkeypatch, suffix):
+    out = tmp_path / "out"
+    code, _, err = _cli(["reconstruct", scan, "-o", out, "--quiet", "--no-check"], capsys)
+    assert code == 0, err
+    older = _tree(out)
+    _disk_full_at(monkeypatch, suffix)
+    code, _, err = _cli(["reconstruct", scan, "-o", out, "--quiet", "--no-check", "--seed", "3", "--overwrite"],
+                        capsys)
+    _one_line_error(code, err)
+    assert "No space left on device" in err and str(out) in err
+    assert _tree(out) == older  # the older run, whole: no new assets beside an old preview
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    fresh = tmp_path / "fresh"
+    code, _, err = _cli(["reconstruct", scan, "-o", fresh, "--quiet", "--no-check"], capsys)
+    _one_line_error(code, err)
+    assert not fresh.exists()
+
+
+def test_overwrite_removes_the_older_runs_extra_parts(tmp_path):
+    three = [*_parts(), get_solid("box").parts[0].mesh()]
+    export(three, tmp_path, "model")
+    export(_parts(), tmp_path, "model", options=ExportOptions(overwrite=True))
+    assert sorted(p.name for p in (tmp_path / "assets").glob("model_part*")) == ["model_part00.obj",
+                                                                                 "model_part01.obj"]
