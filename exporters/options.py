@@ -2,20 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from polysim.errors import PolysimError
-
-
-def _number(value, name: str, low: float, low_ok: bool = True, option: str | None = None) -> None:
-    """Refuse ``value`` unless it is a finite real number above ``low`` (or equal, when ``low_ok``)."""
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value >= low if low_ok else value > low)
-    if not ok:
-        bound = f"{'≥' if low_ok else '>'} {low:g}"
-        raise PolysimError(f"{name} must be a finite number {bound}, got {value!r}",
-                           cli=f"{option or '--' + name}: must be a finite number {bound}, got {value!r}")
+from polysim.errors import PolysimError, require_number
 
 
 @dataclass(frozen=True)
@@ -53,20 +42,18 @@ class ExportOptions:
     overwrite: bool = False
 
     def __post_init__(self) -> None:
-        _number(self.density, "density", 0, low_ok=False)
+        require_number(self.density, "density", 0, low_ok=False)
         if self.mass is not None:
-            _number(self.mass, "mass", 0, low_ok=False)
+            require_number(self.mass, "mass", 0, low_ok=False)
         if not isinstance(self.friction, (tuple, list)) or len(self.friction) != 3:
             raise PolysimError(f"friction must be 3 numbers (sliding, torsional, rolling), got {self.friction!r}")
         for value in self.friction:
-            _number(value, "friction", 0)
+            require_number(value, "friction", 0)
         if self.condim not in (1, 3, 4, 6) or isinstance(self.condim, bool):
             raise PolysimError(f"condim must be 1, 3, 4 or 6, got {self.condim!r}")
-        _number(self.margin, "margin", 0)
-        if self.maxhullvert is not None and (not isinstance(self.maxhullvert, int) or isinstance(self.maxhullvert, bool)
-                                             or self.maxhullvert < 4):
-            raise PolysimError(f"maxhullvert must be an integer ≥ 4 (MuJoCo's minimum), got {self.maxhullvert!r}",
-                               cli=f"--maxhullvert: must be an integer ≥ 4 (MuJoCo's minimum), got {self.maxhullvert!r}")
-        _number(self.drop_height, "drop_height", 0)
+        require_number(self.margin, "margin", 0)
+        if self.maxhullvert is not None:  # MuJoCo refuses fewer than 4
+            require_number(self.maxhullvert, "maxhullvert", 4, integer=True)
+        require_number(self.drop_height, "drop_height", 0)
         if self.mesh_format not in ("obj", "stl"):
             raise PolysimError(f"mesh format must be 'obj' or 'stl', got {self.mesh_format!r}")

@@ -9,6 +9,25 @@ import numpy as np
 from .errors import PolysimError
 
 
+_KINDS = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes", "O": "Python objects",
+          "M": "dates", "m": "time spans", "V": "records"}
+
+
+def real_array(values, name: str, what: str) -> np.ndarray:
+    """``values`` as a contiguous float64 array, or a ``PolysimError`` that says why it is not one:
+    rows of unequal length, or elements that are not real numbers (bools, complex, strings)."""
+    try:
+        arr = np.asarray(values)
+    except (ValueError, TypeError) as exc:
+        raise PolysimError(f"{name}: {what} must be an (n, 3) array of numbers (rows of unequal length?)") from exc
+    if arr.dtype.kind not in "iuf":
+        kind = _KINDS.get(arr.dtype.kind, str(arr.dtype))
+        if arr.dtype.kind == "O":
+            kind += " (rows of unequal length, or mixed types)"
+        raise PolysimError(f"{name}: {what} must be real numbers, got an array of {kind}")
+    return np.ascontiguousarray(arr, dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class PointCloud:
     """An oriented (or not yet oriented) point sample of a solid's surface.
@@ -31,12 +50,12 @@ class PointCloud:
     meta: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        pts = np.ascontiguousarray(self.points, dtype=np.float64)
+        pts = real_array(self.points, self.name, "points")
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise PolysimError(f"{self.name}: points must be an (n, 3) array, got shape {pts.shape}")
         object.__setattr__(self, "points", pts)
         if self.normals is not None:
-            nrm = np.ascontiguousarray(self.normals, dtype=np.float64)
+            nrm = real_array(self.normals, self.name, "normals")
             if nrm.shape != pts.shape:
                 raise PolysimError(f"{self.name}: normals shape {nrm.shape} does not match points {pts.shape}")
             object.__setattr__(self, "normals", nrm)

@@ -3,6 +3,8 @@ helper that makes text from a file or a path safe to print on a terminal."""
 
 from __future__ import annotations
 
+import math
+import numbers
 import re
 
 # C0/C1 controls, DEL, and the Unicode line/paragraph separators and bidi overrides: a file or path
@@ -34,3 +36,16 @@ class PolysimError(Exception):
         super().__init__(printable(message))
         #: the same message in the command line's words (``--overwrite`` for ``overwrite=True``)
         self.cli = printable(cli) if cli is not None else str(self)
+
+
+def require_number(value: object, name: str, low: float, low_ok: bool = True, integer: bool = False,
+                   option: str | None = None) -> None:
+    """Refuse ``value`` unless it is a finite real number (an integer when ``integer``) ≥ ``low``
+    (> ``low`` when not ``low_ok``); the message names ``name``, or ``option`` on the command line."""
+    kind = numbers.Integral if integer else numbers.Real
+    ok = isinstance(value, kind) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value >= low if low_ok else value > low)
+    if not ok:
+        what = f"{'an integer' if integer else 'a finite number'} {'≥' if low_ok else '>'} {low:g}"
+        raise PolysimError(f"{name} must be {what}, got {value!r}",
+                           cli=f"{option or '--' + name.replace('_', '-')}: must be {what}, got {value!r}")

@@ -20,7 +20,7 @@ from .atomic import atomic_write
 from .candidates import ClusterProblem, PolytopeCandidate
 from .cloud import PointCloud
 from .deadline import Deadline
-from .errors import PolysimError
+from .errors import PolysimError, require_number
 from .evolve import EvolveConfig, checked_polytope, evolve_cluster
 from .filter import FilterConfig, filter_candidates
 from .polytope import Polytope
@@ -413,6 +413,11 @@ def close_open_sides(candidate: PolytopeCandidate, bounds: np.ndarray, box: np.n
     return dataclasses.replace(candidate, polytope=poly)
 
 
+def check_seed(seed: object) -> None:
+    """Refuse a seed numpy's Generator cannot take (negative, fractional, not a number)."""
+    require_number(seed, "seed", 0, integer=True)
+
+
 def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | None = None, seed: int = 0,
                 progress: Progress | None = None) -> Reconstruction:
     """Reconstruct a solid as a union of convex polytopes bounded by its fitted planes.
@@ -429,6 +434,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     Raises:
         PolysimError: unreadable or unusable input, or a stage that found nothing to work with.
     """
+    check_seed(seed)
+    if config is not None and not isinstance(config, Config):
+        raise PolysimError(f"reconstruct: config must be a polysim Config or None, got {type(config).__name__}")
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
     rng = np.random.default_rng(0 if config.solver == "exact" else seed)

@@ -308,3 +308,99 @@ def test_overwrite_removes_the_older_runs_extra_parts(tmp_path):
     export(_parts(), tmp_path, "model", options=ExportOptions(overwrite=True))
     assert sorted(p.name for p in (tmp_path / "assets").glob("model_part*")) == ["model_part00.obj",
                                                                                  "model_part01.obj"]
+
+
+# ------------------------------------------------------------------------ numbers and types
+BAD_EXPORT_OPTIONS = [
+    (["--density", "inf"], "--density"), (["--density", "nan"], "--density"), (["--density", "0"], "--density"),
+    (["--mass", "-1"], "--mass"), (["--friction", "nan", "0", "0"], "--friction"),
+    (["--friction", "1", "inf", "0"], "--friction"), (["--friction", "-1", "0", "0"], "--friction"),
+    (["--margin", "nan"], "--margin"), (["--margin", "-0.1"], "--margin"),
+    (["--maxhullvert", "2"], "--maxhullvert"), (["--maxhullvert", "-5"], "--maxhullvert"),
+]
+
+
+@pytest.mark.parametrize("flags,option", BAD_EXPORT_OPTIONS, ids=[" ".join(f) for f, _ in BAD_EXPORT_OPTIONS])
+def test_export_refuses_every_bad_number_before_reading_or_writing(tmp_path, capsys, monkeypatch, flags, option):
+    import exporters
+
+    monkeypatch.setattr(exporters, "read_parts", lambda *a: pytest.fail("the parts were read"))
+    out = tmp_path / "out"
+    code, _, err = _cli(["export", tmp_path / "parts.obj", "-o", out, *flags], capsys)
+    _one_line_error(code, err)
+    assert option in err and ("finite" in err or "integer" in err)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("field,value", [("density", float("inf")), ("mass", float("nan")), ("margin", -1.0),
+                                         ("friction", (float("nan"), 0.0, 0.0)), ("friction", (1.0, 0.0)),
+                                         ("maxhullvert", 3), ("maxhullvert", 4.5), ("condim", 2),
+                                         ("drop_height", float("inf"))])
+def test_export_options_refuse_bad_numbers_in_the_api(field, value):
+    with pytest.raises(PolysimError, match=field.split("_")[0]) as caught:
+        ExportOptions(**{field: value})
+    assert "--" not in str(caught.value)  # the API's words, not the command line's
+
+
+@pytest.mark.parametrize("flags", [["--seed", "-1"], ["--time-limit", "nan"], ["--time-limit", "inf"]])
+def test_reconstruct_refuses_bad_numbers_before_the_work(scan, tmp_path, capsys, monkeypatch, flags):
+    import polysim.pipeline
+
+    monkeypatch.setattr(polysim.pipeline, "reconstruct", lambda *a, **k: pytest.fail("the reconstruction ran"))
+    code, _, err = _cli(["reconstruct", scan, "-o", tmp_path / "out", *flags], capsys)
+    _one_line_error(code, err)
+    assert flags[0].lstrip("-").split("-")[0] in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("flags", [["--max-vertices", "2"], ["--density", "nan"], ["--density", "-1"]])
+def test_check_refuses_bad_numbers(scan, capsys, flags):
+    code, _, err = _cli(["check", scan, *flags], capsys)
+    _one_line_error(code, err)
+    assert flags[0] in err
+
+
+@pytest.mark.parametrize("kwargs,words", [({"seed": -1}, "seed"), ({"seed": "x"}, "seed"), ({"seed": 1.5}, "seed"),
+                                          ({"seed": True}, "seed"), ({"config": 42}, "config")])
+def test_the_api_refuses_bad_seeds_and_configs(kwargs, words):
+    from polysim.pipeline import reconstruct
+
+    cloud = sample_surface(get_solid("box"), 500, random_state=0)
+    with pytest.raises(PolysimError, match=words) as caught:
+        reconstruct(cloud, **kwargs)
+    assert "--" not in str(caught.value)
+
+
+@pytest.mark.parametrize("points,words", [
+    ([[0, 0, 0], [1, 0, 0], [0, 1]], "unequal length"),
+    ([["a", "b", "c"]] * 5, "strings"),
+    (np.ones((20, 3), dtype=bool), "booleans"),
+    (np.ones((20, 3)) * (1 + 1j), "complex"),
+    ([[0, 0, 0], [1, "x", 0]], "strings"),
+])
+def test_a_point_cloud_from_a_bad_list_says_why(points, words):
+    from polysim.cloud import PointCloud
+
+    with pytest.raises(PolysimError, match=words):
+        PointCloud(points)
+
+
+def test_bool_and_complex_npy_files_and_nan_normals_in_any_text_file(tmp_path):
+    from polysim.io import load
+
+    pts = np.random.default_rng(0).random((50, 3))
+    for name, array, words in [("b.npy", pts > 0.5, "dtype bool"), ("c.npy", pts * 1j, "dtype complex")]:
+        np.save(tmp_path / name, array)
+        with pytest.raises(PolysimError, match=words):
+            load(tmp_path / name)
+    normals = np.tile([0.0, 0.0, 1.0], (50, 1))
+    normals[3] = np.nan
+    for suffix in (".npy", ".xyz", ".pwn", ".txt"):  # one policy, whatever the container
+        path = tmp_path / f"nan{suffix}"
+        np.save(path, np.hstack([pts, normals])) if suffix == ".npy" else np.savetxt(path, np.hstack([pts, normals]))
+        with pytest.raises(PolysimError, match="1 of 50 rows have NaN"):
+            load(path)
+    normals[:] = np.nan
+    np.savetxt(tmp_path / "allnan.xyz", np.hstack([pts, normals]))
+    with pytest.raises(PolysimError, match="50 of 50 rows have NaN"):
+        load(tmp_path / "allnan.xyz")

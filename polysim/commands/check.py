@@ -26,6 +26,10 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from polysim.check import QUICK, CheckConfig, check_asset
+    from polysim.errors import require_number
+
+    require_number(args.max_vertices, "max_vertices", 4, integer=True)
+    require_number(args.density, "density", 0, low_ok=False)
 
     config = replace(QUICK if args.quick else CheckConfig(), max_vertices=args.max_vertices,
                      density=args.density)

@@ -38,14 +38,14 @@ def run(args: argparse.Namespace) -> int:
     from exporters import ExportOptions, export, read_parts
     from polysim.errors import printable
 
-    parts = read_parts(args.parts)
-    name = args.name or args.parts.name.split(".")[0] or "object"
-    options = ExportOptions(
+    options = ExportOptions(  # validated before anything is read
         density=args.density, mass=args.mass, friction=tuple(args.friction), condim=args.condim,
         margin=args.margin, maxhullvert=args.maxhullvert, freejoint=not args.fixed,
         mesh_format=args.mesh_format, package=args.package, ucx=args.ucx, hull=not args.no_hull,
         overwrite=args.overwrite,
     )
+    parts = read_parts(args.parts)
+    name = args.name or args.parts.name.split(".")[0] or "object"
     written = export(parts, args.output, name, formats=args.formats, options=options)
     print(f"{len(parts)} parts from {printable(args.parts)}")
     for key, path in written.items():

@@ -78,6 +78,9 @@ def reconstruct_to(input_path: Path, outdir: Path, args: argparse.Namespace, nam
     from ..pipeline import reconstruct
     from ..progress import Progress
 
+    from ..pipeline import check_seed
+
+    check_seed(args.seed)
     formats = _formats(args.formats)
     config = build_config(args)
     if not Path(input_path).is_file():

@@ -30,8 +30,8 @@ def _checked_header(path: Path, handle: BinaryIO, available: int, what: str) -> 
             shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
     except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, TokenError...
         raise fail(path, f"malformed .npy header in {what}: {type(exc).__name__}: {exc}") from None
-    if dtype.hasobject or dtype.kind not in "biuf":
-        raise fail(path, f"{what} has dtype {dtype}; only numeric arrays are read (no pickles)")
+    if dtype.hasobject or dtype.kind not in "iuf":  # bools are no coordinates, complex ones neither
+        raise fail(path, f"{what} has dtype {dtype}; only integer or real arrays are read (no pickles)")
     count = int(np.prod(shape, dtype=np.int64)) if shape else 1
     check_room(path, count, f"values of {what}", count * dtype.itemsize, available)
     return shape, dtype

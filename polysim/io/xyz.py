@@ -44,8 +44,10 @@ def read_xyz(path: Path) -> RawCloud:
     normals = None
     if columns == 6:
         candidate = table[:, 3:6]
-        length = np.linalg.norm(candidate, axis=1)
-        if np.mean(np.abs(length - 1.0) < 0.1) >= _UNIT_FRACTION:
+        finite = np.all(np.isfinite(candidate), axis=1)
+        length = np.linalg.norm(candidate[finite], axis=1)
+        # NaN is no colour: rows of NaN/inf normals are normals (and refused, as in .npy files)
+        if not finite.any() or np.mean(np.abs(length - 1.0) < 0.1) >= _UNIT_FRACTION:
             normals = candidate
         else:
             meta["ignored_columns"] = "3-5 (not unit vectors, taken as colour)"
