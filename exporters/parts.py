@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, describe
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 
@@ -28,20 +28,33 @@ def _split_components(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]
     return [_named(p, f"{name}_{i:02d}") for i, p in enumerate(pieces)]
 
 
+def _face_ids(path: Path, number: int, tokens: list[str], nv: int) -> list[int]:
+    """0-based vertex ids of one ``f`` line (``v``, ``v/vt``, ``v//vn``; negative = from the end)."""
+    ids = []
+    for tok in tokens:
+        head = tok.split("/")[0]
+        if not head.lstrip("-").isdigit():
+            raise PolysimError(f"{path}: line {number}: face entry {tok!r} is not a vertex index")
+        if len(head) > 18 or not 1 <= abs(int(head)) <= nv:
+            raise PolysimError(f"{path}: line {number}: face index {head} out of range (the file has "
+                               f"{nv} vertices so far)")
+        i = int(head)
+        ids.append(i - 1 if i > 0 else nv + i)
+    return ids
+
+
 def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
     """One part per ``o``/``g`` block of an OBJ file (faces may use ``v/vt/vn``, negative indices
     and polygons). Vertices shared through texture/normal seams are merged by position."""
     vertices: list[list[str]] = []
     blocks: list[tuple[str, list[list[int]]]] = []
     name = Path(path).stem
-    for raw in Path(path).read_text(errors="replace").splitlines():
+    for number, raw in enumerate(Path(path).read_text(errors="replace").splitlines(), start=1):
         line = raw.strip()
         if line.startswith("v "):
             vertices.append(line.split()[1:4])
         elif line.startswith("f "):
-            nv = len(vertices)
-            ids = [int(tok.split("/")[0]) for tok in line.split()[1:]]
-            ids = [i - 1 if i > 0 else nv + i for i in ids]
+            ids = _face_ids(path, number, line.split()[1:], len(vertices))
             if not blocks:
                 blocks.append((name, []))
             faces = blocks[-1][1]
@@ -60,13 +73,12 @@ def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
         if verts.shape[1] != 3:
             raise ValueError
     except ValueError as exc:
-        raise PolysimError(f"{path}: malformed vertex line in OBJ file") from exc
+        raise PolysimError(f"{path}: malformed vertex line in OBJ file (each needs x y z numbers)") from exc
     parts = []
     for label, faces in blocks:
-        f = np.asarray(faces, dtype=np.int64)
-        if f.min() < 0 or f.max() >= len(verts):
-            raise PolysimError(f"{path}: face index out of range in object {label!r}")
-        used, inverse = np.unique(f, return_inverse=True)
+        used, inverse = np.unique(np.asarray(faces, dtype=np.int64), return_inverse=True)
+        if not np.all(np.isfinite(verts[used])):  # before trimesh, which would drop them silently
+            raise PolysimError(f"{path}: object {label!r} has vertices with NaN or infinite coordinates")
         mesh = trimesh.Trimesh(verts[used], inverse.reshape(-1, 3), process=True)
         parts.append(_named(mesh, label))
     if len(parts) == 1:
@@ -74,20 +86,47 @@ def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
     return parts
 
 
-def _collider_nodes(doc: dict) -> list[int]:
-    """Indices of nodes holding collision geometry per KHR_physics_rigid_bodies / OMI_physics_body."""
-    nodes = doc.get("nodes", [])
-    shapes = doc.get("extensions", {}).get("OMI_physics_shape", {}).get("shapes", [])
+def _field(path: Path, obj: dict, key: str, kind: type, where: str):
+    """``obj[key]`` when it is a ``kind`` (an empty one when absent), else a one-line error."""
+    value = obj.get(key, kind())
+    if not isinstance(value, kind):
+        raise PolysimError(f"{path}: glTF {where}{key!r} is a {type(value).__name__}, not a "
+                           f"{'JSON object' if kind is dict else 'list'}")
+    return value
+
+
+def _index(path: Path, value, count: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < count:
+        raise PolysimError(f"{path}: glTF {what} {value!r} is not an index from 0 to {count - 1}")
+    return value
+
+
+def _collider_nodes(doc: dict, path: Path = Path("glTF")) -> list[int]:
+    """Indices of nodes holding collision geometry per KHR_physics_rigid_bodies / OMI_physics_body;
+    malformed metadata (wrong types, indices out of range) is a one-line ``PolysimError``."""
+    if not isinstance(doc, dict):
+        raise PolysimError(f"{path}: glTF JSON is a {type(doc).__name__}, not an object")
+    nodes = _field(path, doc, "nodes", list, "")
+    omi = _field(path, _field(path, doc, "extensions", dict, ""), "OMI_physics_shape", dict, "extensions.")
+    shapes = _field(path, omi, "shapes", list, "OMI_physics_shape.")
     found: list[int] = []
     for i, node in enumerate(nodes):
-        ext = node.get("extensions", {})
-        geometry = ext.get("KHR_physics_rigid_bodies", {}).get("collider", {}).get("geometry", {})
+        if not isinstance(node, dict):
+            raise PolysimError(f"{path}: glTF node {i} is a {type(node).__name__}, not a JSON object")
+        where = f"node {i} "
+        ext = _field(path, node, "extensions", dict, where)
+        body = _field(path, ext, "KHR_physics_rigid_bodies", dict, where)
+        geometry = _field(path, _field(path, body, "collider", dict, where), "geometry", dict, where)
         if "node" in geometry:
-            found.append(int(geometry["node"]))
+            found.append(_index(path, geometry["node"], len(nodes), f"node {i}: collider geometry node"))
             continue
-        shape = ext.get("OMI_physics_body", {}).get("collider", {}).get("shape")
-        if shape is not None and 0 <= shape < len(shapes) and shapes[shape].get("type") == "convex":
-            if "mesh" in node:
+        omi_body = _field(path, ext, "OMI_physics_body", dict, where)
+        shape = _field(path, omi_body, "collider", dict, where).get("shape")
+        if shape is not None:
+            entry = shapes[_index(path, shape, len(shapes), f"node {i}: collider shape")]
+            if not isinstance(entry, dict):
+                raise PolysimError(f"{path}: glTF OMI_physics_shape shape {shape} is not a JSON object")
+            if entry.get("type") == "convex" and "mesh" in node:
                 found.append(i)
     return sorted(set(found))
 
@@ -99,10 +138,13 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     data = Path(path).read_bytes()
     try:
         doc = read_glb_json(data) if data[:4] == b"glTF" else json.loads(data)
+    except Exception as exc:
+        raise PolysimError(f"{path}: cannot read glTF: {describe(exc)}") from exc
+    names = [str(doc["nodes"][i].get("name", f"node{i}")) for i in _collider_nodes(doc, path)]  # checked first
+    try:
         scene = trimesh.load(str(path), force="scene")
     except Exception as exc:
-        raise PolysimError(f"{path}: cannot read glTF ({exc.__class__.__name__})") from exc
-    names = [doc["nodes"][i].get("name", f"node{i}") for i in _collider_nodes(doc)]
+        raise PolysimError(f"{path}: cannot read glTF: {describe(exc)}") from exc
     if not names:
         names = [n for n in scene.graph.nodes_geometry]
     parts = []
@@ -119,6 +161,26 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     return parts
 
 
+#: Largest coordinate a part may have: hull volumes and inertias of larger ones overflow float64.
+MAX_COORDINATE = 1e100
+
+
+def _table(path: Path, value, width: int, what: str, integer: bool = False) -> np.ndarray:
+    """A JSON list of rows as an (n, width) array of finite numbers, or a one-line error."""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError):
+        arr = np.asarray([], dtype=object)
+    kinds = "iu" if integer else "iuf"
+    if arr.dtype.kind not in kinds or arr.ndim != 2 or arr.shape[1] != width or len(arr) == 0:
+        raise PolysimError(f"{path}: {what} must be a list of [{', '.join(['…'] * width)}] rows of "
+                           f"{'integers' if integer else 'numbers'}")
+    arr = arr.astype(np.int64 if integer else np.float64)
+    if not integer and not (np.all(np.isfinite(arr)) and np.abs(arr).max() <= MAX_COORDINATE):
+        raise PolysimError(f"{path}: {what} has NaN, infinite or values beyond ±{MAX_COORDINATE:g}")
+    return arr
+
+
 def read_polytopes_json(path: Path) -> list[trimesh.Trimesh]:
     """Parts of a ``.polytopes.json`` (schema 1): ``vertices``/``faces`` when present, else the
     hull rebuilt from ``planes`` with ``polysim.polytope.Polytope``."""
@@ -130,18 +192,47 @@ def read_polytopes_json(path: Path) -> list[trimesh.Trimesh]:
         raise PolysimError(f"{path}: expected a polytopes file with schema 1 and a 'polytopes' list")
     parts = []
     for i, item in enumerate(doc["polytopes"]):
+        where = f"polytope {i}"
+        if not isinstance(item, dict):
+            raise PolysimError(f"{path}: {where} is a {type(item).__name__}, not a JSON object")
         if item.get("vertices") and item.get("faces"):
-            mesh = trimesh.Trimesh(np.asarray(item["vertices"], float), np.asarray(item["faces"], int),
-                                   process=True)
+            verts = _table(path, item["vertices"], 3, f"{where} vertices")
+            faces = _table(path, item["faces"], 3, f"{where} faces", integer=True)
+            if faces.min() < 0 or faces.max() >= len(verts):
+                bad = faces.min() if faces.min() < 0 else faces.max()
+                raise PolysimError(f"{path}: {where}: face index {bad} out of range (0 to {len(verts) - 1})")
+            mesh = trimesh.Trimesh(verts, faces, process=True)
         elif item.get("planes"):
             from polysim.polytope import Polytope  # geometry only; imported when needed
 
-            mesh = Polytope(np.asarray(item["planes"], dtype=np.float64)).mesh()
+            planes = _table(path, item["planes"], 4, f"{where} planes")
+            try:
+                mesh = Polytope(planes).mesh()
+            except PolysimError as exc:
+                raise PolysimError(f"{path}: {where}: {exc}") from exc
+            except (ValueError, ArithmeticError, IndexError) as exc:
+                raise PolysimError(f"{path}: {where}: its planes bound no polytope ({describe(exc)})") from exc
         else:
-            raise PolysimError(f"{path}: polytope {i} has neither vertices/faces nor planes")
+            raise PolysimError(f"{path}: {where} has neither vertices/faces nor planes")
         parts.append(_named(mesh, f"polytope{i:02d}"))
     if not parts:
         raise PolysimError(f"{path}: the file holds no polytopes")
+    return parts
+
+
+def _checked(path: Path, parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+    """Every part of ``path`` with finite vertices and at least 4 faces (a solid), else an error
+    naming the file and the part."""
+    for part in parts:
+        label = part.metadata.get("name", "part")
+        vertices = np.asarray(part.vertices)
+        if not np.all(np.isfinite(vertices)):
+            raise PolysimError(f"{path}: part {label!r} has NaN or infinite vertex coordinates")
+        if vertices.size and np.abs(vertices).max() > MAX_COORDINATE:
+            raise PolysimError(f"{path}: part {label!r} has coordinates beyond ±{MAX_COORDINATE:g}")
+        if len(part.faces) < 4:
+            raise PolysimError(f"{path}: part {label!r} has {len(part.faces)} triangle(s); a solid needs at least 4")
+        part.metadata["source"] = str(path)
     return parts
 
 
@@ -155,6 +246,10 @@ def read_parts(path) -> list[trimesh.Trimesh]:
         if not files:
             raise PolysimError(f"{path}: folder holds no mesh files ({', '.join(MESH_SUFFIXES)})")
         return [part for f in files for part in read_parts(f)]
+    return _checked(path, _read_file(path))
+
+
+def _read_file(path: Path) -> list[trimesh.Trimesh]:
     suffix = path.suffix.lower()
     if path.name.lower().endswith(".polytopes.json"):
         return read_polytopes_json(path)
@@ -166,7 +261,7 @@ def read_parts(path) -> list[trimesh.Trimesh]:
         try:
             mesh = trimesh.load(str(path), force="mesh", process=True)
         except Exception as exc:
-            raise PolysimError(f"{path}: cannot read mesh ({exc.__class__.__name__})") from exc
+            raise PolysimError(f"{path}: cannot read mesh: {describe(exc)}") from exc
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise PolysimError(f"{path}: no triangles in mesh file")
         return _split_components(mesh, path.stem)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import numbers
 import re
+import traceback
 
 # C0/C1 controls, DEL, and the Unicode line/paragraph separators and bidi overrides: a file or path
 # holding them could retitle or clear the terminal, hide text, or split a one-line message.
@@ -21,6 +22,16 @@ def printable(text: object) -> str:
     """``text`` with every control character shown as an escape (``\\x1b``, ``\\n``, ``\\u202e``), so
     printing it can neither drive the terminal nor break a line. Multi-line reports apply it per line."""
     return _UNPRINTABLE.sub(_escape, str(text))
+
+
+def describe(exc: BaseException) -> str:
+    """What a third-party reader's exception says, on one line (``AssertionError: ...``); where it
+    failed when it says nothing (trimesh's bare asserts), so the message names a problem."""
+    text = " ".join(str(exc).split())[:200]
+    if not text and exc.__traceback__ is not None:
+        frame = traceback.extract_tb(exc.__traceback__)[-1]
+        text = f"a check failed in {frame.name} ({frame.filename.rsplit('/', 1)[-1]}, line {frame.lineno})"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 class PolysimError(Exception):

@@ -404,3 +404,147 @@ def test_bool_and_complex_npy_files_and_nan_normals_in_any_text_file(tmp_path):
     np.savetxt(tmp_path / "allnan.xyz", np.hstack([pts, normals]))
     with pytest.raises(PolysimError, match="50 of 50 rows have NaN"):
         load(tmp_path / "allnan.xyz")
+
+
+# -------------------------------------------------------------------------- parts readers
+def _glb_with(tmp_path: Path, name: str, edit) -> Path:
+    """A two-part GLB from the exporter with its JSON chunk changed by ``edit(doc)``."""
+    import struct
+
+    from exporters.gltf import read_glb_json
+
+    folder = tmp_path / f"src_{name}"
+    data = export(_parts(), folder, "m", formats=("gltf",))["gltf"].read_bytes()
+    doc = read_glb_json(data)
+    edit(doc)
+    length = struct.unpack_from("<I", data, 12)[0]
+    chunk = json.dumps(doc).encode()
+    chunk += b" " * (-len(chunk) % 4)
+    rest = data[20 + length:]
+    body = struct.pack("<I4s", len(chunk), b"JSON") + chunk + rest
+    path = tmp_path / f"{name}.glb"
+    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
+    return path
+
+
+def _set(path: list, value):
+    def edit(doc):
+        target = doc
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+    return edit
+
+
+def _omi_only(shape):
+    def edit(doc):
+        for node in doc["nodes"][1:]:
+            node["extensions"].pop("KHR_physics_rigid_bodies")
+        doc["nodes"][1]["extensions"]["OMI_physics_body"]["collider"]["shape"] = shape
+    return edit
+
+
+GEOMETRY = ["nodes", 1, "extensions", "KHR_physics_rigid_bodies", "collider", "geometry", "node"]
+CRAFTED_GLB = {
+    "node_abc": (_set(GEOMETRY, "abc"), "collider geometry node 'abc' is not an index"),
+    "node_99": (_set(GEOMETRY, 99), "collider geometry node 99 is not an index from 0 to 2"),
+    "node_-1": (_set(GEOMETRY, -1), "collider geometry node -1 is not an index"),
+    "node_true": (_set(GEOMETRY, True), "collider geometry node True"),
+    "extensions_list": (_set(["extensions"], []), "'extensions' is a list, not a JSON object"),
+    "node_extensions_str": (_set(["nodes", 1, "extensions"], "x"), "node 1 'extensions' is a str"),
+    "node_is_a_string": (_set(["nodes", 1], "abc"), "node 1 is a str, not a JSON object"),
+    "nodes_dict": (_set(["nodes"], {}), "'nodes' is a dict, not a list"),
+    "omi_shape_x": (_omi_only("x"), "collider shape 'x' is not an index"),
+    "omi_shape_9": (_omi_only(9), "collider shape 9 is not an index from 0 to 1"),
+}
+
+
+@pytest.mark.parametrize("case", list(CRAFTED_GLB))
+def test_crafted_glb_collider_metadata_is_a_one_line_error(tmp_path, capsys, case):
+    edit, words = CRAFTED_GLB[case]
+    glb = _glb_with(tmp_path, case, edit)
+    good = export(_parts(), tmp_path / "good", "good", formats=("gltf",))["gltf"]
+    for command in (["export", glb, "-o", tmp_path / "out"], ["check", glb, "--quick"],
+                    ["check", good, "--quick", "--reference", glb]):
+        code, out, err = _cli(command, capsys)
+        _one_line_error(code, err)
+        assert str(glb) in err and words in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def _polytopes(tmp_path: Path, name: str, items) -> Path:
+    path = tmp_path / f"{name}.polytopes.json"
+    path.write_text(json.dumps({"schema": 1, "polytopes": items}))
+    return path
+
+
+CUBE_V = [[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+CUBE_F = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6],
+          [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+BAD_POLYTOPES = {
+    "list_item": ([[1, 2, 3]], "polytope 0 is a list, not a JSON object"),
+    "number_item": ([7], "polytope 0 is a int"),
+    "ragged_vertices": ([{"vertices": [[0, 0, 0], [1, 0]] + CUBE_V[2:], "faces": CUBE_F}], "polytope 0 vertices must be"),
+    "face_99": ([{"vertices": CUBE_V, "faces": CUBE_F[:-1] + [[1, 7, 99]]}], "face index 99 out of range (0 to 7)"),
+    "face_-7": ([{"vertices": CUBE_V, "faces": [[-7, 1, 2]] + CUBE_F[1:]}], "face index -7 out of range"),
+    "face_huge": ([{"vertices": CUBE_V, "faces": [[99999999999999999999, 1, 2]] + CUBE_F[1:]}], "faces must be"),
+    "face_float": ([{"vertices": CUBE_V, "faces": [[0.5, 1, 2]] + CUBE_F[1:]}], "rows of integers"),
+    "string_coords": ([{"vertices": [["0", "0", "0"]] + CUBE_V[1:], "faces": CUBE_F}], "vertices must be"),
+    "bool_coords": ([{"vertices": [[True, False, True]] * 8, "faces": CUBE_F}], "vertices must be"),
+    "huge_coords": ([{"vertices": [[1e300, 0, 0]] + CUBE_V[1:], "faces": CUBE_F}], "beyond"),
+    "planes_ragged": ([{"planes": [[1, 0, 0, 1], [0, 1, 0]]}], "polytope 0 planes must be"),
+    "planes_unbounded": ([{"planes": [[1, 0, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1]]}], "polytope 0"),
+    "planes_nan": ([{"planes": [[float("nan"), 0, 0, 1]] * 4}], "NaN"),
+    "one_triangle": ([{"vertices": CUBE_V[:3], "faces": [[0, 1, 2]]}], "a solid needs at least 4"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_POLYTOPES))
+def test_malformed_polytopes_json_is_a_one_line_error(tmp_path, capsys, case):
+    items, words = BAD_POLYTOPES[case]
+    path = _polytopes(tmp_path, case, items)
+    for command in (["export", path, "-o", tmp_path / "out"], ["check", path, "--quick"]):
+        code, _, err = _cli(command, capsys)
+        _one_line_error(code, err)
+        assert str(path) in err and words in err, err
+    assert not (tmp_path / "out").exists()
+
+
+CUBE_OBJ = "".join(f"v {x} {y} {z}\n" for x, y, z in CUBE_V) + "".join(
+    f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in CUBE_F)
+BAD_OBJ = {
+    "letters": (CUBE_OBJ + "f a b c\n", "line 21: face entry 'a' is not a vertex index"),
+    "empty_index": (CUBE_OBJ + "f /1 2 3\n", "face entry '/1' is not a vertex index"),
+    "huge_index": (CUBE_OBJ + "f 99999999999999999999 1 2\n", "face index 99999999999999999999 out of range"),
+    "index_0": (CUBE_OBJ + "f 0 1 2\n", "face index 0 out of range"),
+    "index_-99": (CUBE_OBJ + "f -99 1 2\n", "face index -99 out of range"),
+    "nan_vertex": (CUBE_OBJ.replace("v 0 0 0", "v nan 0 0", 1), "NaN or infinite"),
+    "short_vertex": (CUBE_OBJ.replace("v 0 0 0", "v 0 0", 1), "malformed vertex line"),
+    "one_triangle": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "a solid needs at least 4"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_OBJ))
+def test_malformed_obj_parts_are_a_one_line_error(tmp_path, capsys, case):
+    text, words = BAD_OBJ[case]
+    path = tmp_path / f"{case}.obj"
+    path.write_text(text)
+    for command in (["export", path, "-o", tmp_path / "out"], ["check", path, "--quick"]):
+        code, _, err = _cli(command, capsys)
+        _one_line_error(code, err)
+        assert str(path) in err and words in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_one_triangle_off_and_a_broken_glb_name_the_file_and_the_problem(tmp_path, capsys):
+    off = tmp_path / "tri.off"
+    off.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    code, _, err = _cli(["export", off, "-o", tmp_path / "out"], capsys)
+    _one_line_error(code, err)
+    assert str(off) in err and "1 triangle(s)" in err
+    glb = _glb_with(tmp_path, "broken", _set(["accessors", 0, "count"], 10 ** 9))
+    code, _, err = _cli(["export", glb, "-o", tmp_path / "out"], capsys)
+    _one_line_error(code, err)
+    assert str(glb) in err and "cannot read glTF: " in err
+    assert err.strip() != f"polysim: error: {glb}: cannot read glTF (AssertionError)"
+    assert len(err.split("cannot read glTF: ")[1].split()) >= 2, err  # the class and what it says

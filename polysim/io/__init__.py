@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cloud import PointCloud
-from ..errors import PolysimError
+from ..errors import PolysimError, describe
 from ..normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
 from ._common import RawCloud, RawMesh, atomic_write, fail
 from .mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
@@ -147,7 +147,7 @@ def _read(path: Path, reader) -> RawCloud | RawMesh:
     except MemoryError:
         raise fail(path, "not enough memory to read the file") from None
     except Exception as exc:  # the safety net: never a stack trace for a bad file
-        raise fail(path, f"cannot parse the file ({type(exc).__name__}: {exc})") from None
+        raise fail(path, f"cannot parse the file ({describe(exc)})") from None
 
 
 def _sample(path: Path, mesh: RawMesh, n_samples: int, random_state, meta: dict) -> RawCloud:

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from ..errors import PolysimError
+from ..errors import PolysimError, describe
 from ._common import RawMesh, check_room, fail, parse_count, parse_floats, parse_ints, triangulate_fans
 
 #: Offset of the probe point along a sample's normal in ``buried_mask`` (fraction of the diagonal).
@@ -111,7 +111,7 @@ def read_gltf(path: Path) -> RawMesh:
     except PolysimError:
         raise
     except Exception as exc:  # trimesh raises many types on malformed glTF
-        raise fail(path, f"cannot read glTF: {type(exc).__name__}: {exc}") from None
+        raise fail(path, f"cannot read glTF: {describe(exc)}") from None
     if not meshes:
         raise fail(path, "the glTF file holds no triangle meshes")
     offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
