@@ -183,6 +183,35 @@ def estimate_normals(points: np.ndarray, k: int = 16, chunk: int = 1 << 16) -> n
     return out * np.where(biggest < 0, -1.0, 1.0)
 
 
+#: ``normals_ignore_geometry`` thresholds: how much more concentrated the given normal lines may be
+#: than the surface's own, and the fraction of points they may leave more than 60° off it.
+MAX_CONCENTRATION_GAIN = 0.3
+MAX_DISAGREEMENT = 0.25
+
+
+def _axial_concentration(lines: np.ndarray) -> float:
+    """Largest eigenvalue of the mean of n nᵀ: 1 when every line is parallel, 1/3 when isotropic."""
+    return float(np.linalg.eigvalsh(lines.T @ lines / len(lines))[-1])
+
+
+def normals_ignore_geometry(points: np.ndarray, normals: np.ndarray, k: int = 16, sample: int = 4000) -> bool:
+    """Whether the given normals disagree with the points' own surface: on an evenly spaced sample,
+    their lines are far more concentrated than the PCA normals of the ``k`` nearest neighbours (all
+    ``(0, 0, 1)`` on a box whose walls face sideways) and many are more than 60° off them. Signs do
+    not matter (random-sign normals are re-oriented elsewhere); noise spreads both measures alike."""
+    pts = np.asarray(points, dtype=np.float64)
+    index = np.arange(0, len(pts), max(1, len(pts) // sample))
+    centre = pts[index].mean(axis=0)  # centred: PCA keeps its precision far from the origin
+    _, idx = cKDTree(pts - centre).query(pts[index] - centre, k=min(k, len(pts)))
+    nbr = pts[idx] - centre
+    nbr -= nbr.mean(axis=1, keepdims=True)
+    surface = np.linalg.eigh(np.einsum("nki,nkj->nij", nbr, nbr))[1][:, :, 0]
+    given = np.asarray(normals, dtype=np.float64)[index]
+    gain = _axial_concentration(given) - _axial_concentration(surface)
+    off = float(np.mean(np.abs(np.einsum("ij,ij->i", surface, given)) < 0.5))
+    return gain > MAX_CONCENTRATION_GAIN and off > MAX_DISAGREEMENT
+
+
 def orient_normals(points: np.ndarray, normals: np.ndarray, k: int = 16, config: NormalConfig | None = None) -> np.ndarray:
     """The same normal lines, each sign chosen to point out of the solid (see the module docstring)."""
     signs, _ = orientation_signs(points, normals, config or NormalConfig(k=k))

@@ -548,3 +548,36 @@ def test_a_one_triangle_off_and_a_broken_glb_name_the_file_and_the_problem(tmp_p
     assert str(glb) in err and "cannot read glTF: " in err
     assert err.strip() != f"polysim: error: {glb}: cannot read glTF (AssertionError)"
     assert len(err.split("cannot read glTF: ")[1].split()) >= 2, err  # the class and what it says
+
+
+# --------------------------------------------------------------------- normals and scale
+def test_normals_that_all_point_one_way_are_re_estimated(tmp_path):
+    from polysim.cloud import PointCloud
+    from polysim.pipeline import reconstruct
+
+    solid = get_solid("two_boxes")
+    cloud = sample_surface(solid, 6000, noise=0.002, random_state=0)
+    up = np.tile([0.0, 0.0, 1.0], (len(cloud), 1))
+    path = save_ply(tmp_path / "up.ply", cloud.points, up)
+    for source in (path, PointCloud(cloud.points, up, name="up")):
+        result = reconstruct(source)
+        assert result.cloud.meta["normals"].startswith("estimated (the file's normals disagree")
+        assert len(result.polytopes) == solid.part_count
+        volume = sum(m.volume for m in result.meshes())
+        assert volume == pytest.approx(solid.volume, rel=0.05)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.003, 0.01, 0.02])
+def test_true_normals_are_never_taken_for_ones_that_ignore_the_geometry(noise):
+    from polysim.normals import normals_ignore_geometry
+    from polysim.shapes import SOLIDS, random_rigid_transform
+
+    for name in SOLIDS:
+        solid = get_solid(name)
+        cloud = sample_surface(solid, 20000, noise=noise, outliers=0.05, random_state=0)
+        assert not normals_ignore_geometry(cloud.points, cloud.normals), (name, noise)
+        flipped = cloud.normals * np.where(np.arange(len(cloud)) % 2, 1.0, -1.0)[:, None]
+        assert not normals_ignore_geometry(cloud.points, flipped), (name, noise)  # signs do not matter
+        rot = random_rigid_transform(1, size=solid.diagonal)[:3, :3]
+        up = np.tile([0.0, 0.0, 1.0], (len(cloud), 1))
+        assert normals_ignore_geometry(cloud.points @ rot.T, up), (name, noise)

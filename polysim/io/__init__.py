@@ -10,7 +10,8 @@ Normals policy (``normals=``):
     by ``polysim.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
     confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
     (PolyFit/abspy/CGAL files often store unoriented normals: ``cube.pwn``, ``test_points.vg``).
-    Missing (or zero-length) normals are estimated by PCA and oriented.
+    Missing (or zero-length) normals are estimated by PCA and oriented, and so are normals that
+    ignore the points' surface (``polysim.normals.normals_ignore_geometry``: all one way, say).
     ``"estimate"``: ignore file normals; estimate and orient.
     ``"orient"``: always re-orient the file's normal lines (estimate when missing).
     ``"keep"``: use file normals as stored (only normalised); estimate when missing.
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..cloud import PointCloud
 from ..errors import PolysimError, describe
-from ..normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
+from ..normals import NormalConfig, estimate_normals, normals_ignore_geometry, orientation_signs, unit_vectors
 from ._common import RawCloud, RawMesh, atomic_write, fail
 from .mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
 from .npy import read_npy, read_npz
@@ -208,10 +209,12 @@ def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str, k: 
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals
-    if unit is None or mode == "estimate":
+    ignored = unit is not None and mode in ("auto", "orient") and normals_ignore_geometry(points, unit, config.k)
+    if unit is None or mode == "estimate" or ignored:
         estimated = estimate_normals(points, k=config.k, chunk=config.chunk)
         signs, _ = orientation_signs(points, estimated, config)
-        return estimated * signs[:, None], "estimated"
+        return estimated * signs[:, None], "estimated (the file's normals disagree with its points)" if ignored \
+            else "estimated"
     if mode == "keep":
         return unit, "file"
     signs, confident = orientation_signs(points, unit, config)
