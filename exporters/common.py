@@ -9,7 +9,6 @@ from typing import Sequence
 import numpy as np
 import trimesh
 
-
 from .files import atomic_write, display_name, mesh_bytes, part_names, safe_name
 from .hulls import prepare_parts
 from .inertia import MassProperties, union_mass_properties

@@ -8,7 +8,7 @@ import unicodedata
 from pathlib import Path
 from typing import Iterable
 
-from polysim.atomic import atomic_write, unsafe_outputs
+from polysim.util.atomic import atomic_write, unsafe_outputs
 from polysim.errors import PolysimError
 
 __all__ = ["atomic_write", "check_writable", "display_name", "mesh_bytes", "part_names", "safe_name"]

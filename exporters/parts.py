@@ -1,5 +1,5 @@
 """Read convex parts that came from elsewhere: OBJ objects/groups, GLB scenes, a folder of meshes,
-or polysim's ``.polytopes.json``. Every reader returns Z-up ``trimesh.Trimesh`` parts, each with
+or polysim's ``.polytopes.json`` (through the input readers of ``polysim.io``). Every reader returns Z-up ``trimesh.Trimesh`` parts, each with
 ``metadata["name"]``; glTF is Y-up by specification and is rotated back to Z-up."""
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import numpy as np
 import trimesh
 
 from polysim.errors import PolysimError, describe
+from polysim.io import polytopes_json
+from polysim.io.mesh import read_gltf_scene, read_obj_objects
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 
@@ -28,58 +30,15 @@ def _split_components(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]
     return [_named(p, f"{name}_{i:02d}") for i, p in enumerate(pieces)]
 
 
-def _face_ids(path: Path, number: int, tokens: list[str], nv: int) -> list[int]:
-    """0-based vertex ids of one ``f`` line (``v``, ``v/vt``, ``v//vn``; negative = from the end)."""
-    ids = []
-    for tok in tokens:
-        head = tok.split("/")[0]
-        if not head.lstrip("-").isdigit():
-            raise PolysimError(f"{path}: line {number}: face entry {tok!r} is not a vertex index")
-        if len(head) > 18 or not 1 <= abs(int(head)) <= nv:
-            raise PolysimError(f"{path}: line {number}: face index {head} out of range (the file has "
-                               f"{nv} vertices so far)")
-        i = int(head)
-        ids.append(i - 1 if i > 0 else nv + i)
-    return ids
-
-
 def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
-    """One part per ``o``/``g`` block of an OBJ file (faces may use ``v/vt/vn``, negative indices
-    and polygons). Vertices shared through texture/normal seams are merged by position."""
-    vertices: list[list[str]] = []
-    blocks: list[tuple[str, list[list[int]]]] = []
-    name = Path(path).stem
-    for number, raw in enumerate(Path(path).read_text(errors="replace").splitlines(), start=1):
-        line = raw.strip()
-        if line.startswith("v "):
-            vertices.append(line.split()[1:4])
-        elif line.startswith("f "):
-            ids = _face_ids(path, number, line.split()[1:], len(vertices))
-            if not blocks:
-                blocks.append((name, []))
-            faces = blocks[-1][1]
-            faces.extend([ids[0], ids[k], ids[k + 1]] for k in range(1, len(ids) - 1))
-        elif line.startswith(("o ", "g ")) or line in ("o", "g"):
-            label = line[2:].strip() or name
-            if blocks and not blocks[-1][1]:
-                blocks[-1] = (label, [])
-            else:
-                blocks.append((label, []))
-    blocks = [(n, f) for n, f in blocks if f]
-    if not vertices or not blocks:
-        raise PolysimError(f"{path}: no faces found in OBJ file")
-    try:
-        verts = np.asarray(vertices, dtype=np.float64)
-        if verts.shape[1] != 3:
-            raise ValueError
-    except ValueError as exc:
-        raise PolysimError(f"{path}: malformed vertex line in OBJ file (each needs x y z numbers)") from exc
+    """One part per ``o``/``g`` block of an OBJ file (``polysim.io.mesh``'s reader: ``v/vt/vn``,
+    negative indices, polygons). Vertices shared through texture/normal seams are merged by position."""
     parts = []
-    for label, faces in blocks:
-        used, inverse = np.unique(np.asarray(faces, dtype=np.int64), return_inverse=True)
-        if not np.all(np.isfinite(verts[used])):  # before trimesh, which would drop them silently
+    for label, raw in read_obj_objects(Path(path)):
+        used, inverse = np.unique(raw.faces, return_inverse=True)
+        if not np.all(np.isfinite(raw.vertices[used])):  # before trimesh, which would drop them silently
             raise PolysimError(f"{path}: object {label!r} has vertices with NaN or infinite coordinates")
-        mesh = trimesh.Trimesh(verts[used], inverse.reshape(-1, 3), process=True)
+        mesh = trimesh.Trimesh(raw.vertices[used], inverse.reshape(-1, 3), process=True)
         parts.append(_named(mesh, label))
     if len(parts) == 1:
         return _split_components(parts[0], parts[0].metadata["name"])
@@ -141,10 +100,7 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     except Exception as exc:
         raise PolysimError(f"{path}: cannot read glTF: {describe(exc)}") from exc
     names = [str(doc["nodes"][i].get("name", f"node{i}")) for i in _collider_nodes(doc, path)]  # checked first
-    try:
-        scene = trimesh.load(str(path), force="scene")
-    except Exception as exc:
-        raise PolysimError(f"{path}: cannot read glTF: {describe(exc)}") from exc
+    scene = read_gltf_scene(Path(path))
     if not names:
         names = [n for n in scene.graph.nodes_geometry]
     parts = []
@@ -161,63 +117,21 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     return parts
 
 
-#: Largest coordinate a part may have: hull volumes and inertias of larger ones overflow float64.
-MAX_COORDINATE = 1e100
+def read_parts(path) -> list[trimesh.Trimesh]:
+    """Convex parts from a file or folder (see module doc). Raises ``PolysimError`` on bad input."""
+    path = Path(path)
+    if not path.exists():
+        raise PolysimError(f"{path}: no such file or folder")
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+        if not files:
+            raise PolysimError(f"{path}: folder holds no mesh files ({', '.join(MESH_SUFFIXES)})")
+        return [part for f in files for part in read_parts(f)]
+    return _checked(path, _read_file(path))
 
 
-def _table(path: Path, value, width: int, what: str, integer: bool = False) -> np.ndarray:
-    """A JSON list of rows as an (n, width) array of finite numbers, or a one-line error."""
-    try:
-        arr = np.asarray(value)
-    except (ValueError, TypeError):
-        arr = np.asarray([], dtype=object)
-    kinds = "iu" if integer else "iuf"
-    if arr.dtype.kind not in kinds or arr.ndim != 2 or arr.shape[1] != width or len(arr) == 0:
-        raise PolysimError(f"{path}: {what} must be a list of [{', '.join(['…'] * width)}] rows of "
-                           f"{'integers' if integer else 'numbers'}")
-    arr = arr.astype(np.int64 if integer else np.float64)
-    if not integer and not (np.all(np.isfinite(arr)) and np.abs(arr).max() <= MAX_COORDINATE):
-        raise PolysimError(f"{path}: {what} has NaN, infinite or values beyond ±{MAX_COORDINATE:g}")
-    return arr
-
-
-def read_polytopes_json(path: Path) -> list[trimesh.Trimesh]:
-    """Parts of a ``.polytopes.json`` (schema 1): ``vertices``/``faces`` when present, else the
-    hull rebuilt from ``planes`` with ``polysim.polytope.Polytope``."""
-    try:
-        doc = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise PolysimError(f"{path}: not a readable JSON file") from exc
-    if not isinstance(doc, dict) or doc.get("schema") != 1 or not isinstance(doc.get("polytopes"), list):
-        raise PolysimError(f"{path}: expected a polytopes file with schema 1 and a 'polytopes' list")
-    parts = []
-    for i, item in enumerate(doc["polytopes"]):
-        where = f"polytope {i}"
-        if not isinstance(item, dict):
-            raise PolysimError(f"{path}: {where} is a {type(item).__name__}, not a JSON object")
-        if item.get("vertices") and item.get("faces"):
-            verts = _table(path, item["vertices"], 3, f"{where} vertices")
-            faces = _table(path, item["faces"], 3, f"{where} faces", integer=True)
-            if faces.min() < 0 or faces.max() >= len(verts):
-                bad = faces.min() if faces.min() < 0 else faces.max()
-                raise PolysimError(f"{path}: {where}: face index {bad} out of range (0 to {len(verts) - 1})")
-            mesh = trimesh.Trimesh(verts, faces, process=True)
-        elif item.get("planes"):
-            from polysim.polytope import Polytope  # geometry only; imported when needed
-
-            planes = _table(path, item["planes"], 4, f"{where} planes")
-            try:
-                mesh = Polytope(planes).mesh()
-            except PolysimError as exc:
-                raise PolysimError(f"{path}: {where}: {exc}") from exc
-            except (ValueError, ArithmeticError, IndexError) as exc:
-                raise PolysimError(f"{path}: {where}: its planes bound no polytope ({describe(exc)})") from exc
-        else:
-            raise PolysimError(f"{path}: {where} has neither vertices/faces nor planes")
-        parts.append(_named(mesh, f"polytope{i:02d}"))
-    if not parts:
-        raise PolysimError(f"{path}: the file holds no polytopes")
-    return parts
+#: Largest coordinate a part may have (the readers' own bound; larger ones overflow hull volumes).
+MAX_COORDINATE = polytopes_json.MAX_COORDINATE
 
 
 def _checked(path: Path, parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
@@ -236,23 +150,10 @@ def _checked(path: Path, parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
     return parts
 
 
-def read_parts(path) -> list[trimesh.Trimesh]:
-    """Convex parts from a file or folder (see module doc). Raises ``PolysimError`` on bad input."""
-    path = Path(path)
-    if not path.exists():
-        raise PolysimError(f"{path}: no such file or folder")
-    if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
-        if not files:
-            raise PolysimError(f"{path}: folder holds no mesh files ({', '.join(MESH_SUFFIXES)})")
-        return [part for f in files for part in read_parts(f)]
-    return _checked(path, _read_file(path))
-
-
 def _read_file(path: Path) -> list[trimesh.Trimesh]:
     suffix = path.suffix.lower()
-    if path.name.lower().endswith(".polytopes.json"):
-        return read_polytopes_json(path)
+    if path.name.lower().endswith(polytopes_json.SUFFIX):
+        return polytopes_json.read_meshes(path)
     if suffix == ".obj":
         return read_obj_parts(path)
     if suffix in (".glb", ".gltf"):

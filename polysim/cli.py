@@ -12,9 +12,9 @@ import signal
 import sys
 from importlib import import_module
 
-from . import __version__
-from .atomic import PENDING
-from .errors import PolysimError
+from polysim import __version__
+from polysim.errors import PolysimError
+from polysim.util.atomic import PENDING
 
 # Subcommands, in the order --help lists them.
 COMMANDS: list[str] = ["reconstruct", "demo", "export", "check"]

@@ -24,7 +24,7 @@ from exporters import ExportOptions, export  # noqa: E402
 from polysim.cli import main  # noqa: E402
 from polysim.errors import PolysimError, printable  # noqa: E402
 from polysim.io import save_ply  # noqa: E402
-from polysim.shapes import get_solid, sample_surface  # noqa: E402
+from polysim.evaluation.shapes import get_solid, sample_surface  # noqa: E402
 
 ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
 TIMEOUT = 180
@@ -247,9 +247,9 @@ def test_a_run_stopped_in_the_preview_or_the_check_leaves_nothing(scan, tmp_path
 def test_a_swallowed_ctrl_c_at_the_preview_still_stops_the_run(scan, tmp_path, capsys, monkeypatch):
     """A library that catches the KeyboardInterrupt raised in its code (as GL bindings can) must not
     make polysim finish the run: the signal is remembered and ends it before anything is moved in."""
-    import polysim.preview
+    import polysim.evaluation.preview as preview
 
-    real = polysim.preview.render_preview
+    real = preview.render_preview
 
     def swallowing(*args, **kwargs):
         try:
@@ -260,7 +260,7 @@ def test_a_swallowed_ctrl_c_at_the_preview_still_stops_the_run(scan, tmp_path, c
             pass
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(polysim.preview, "render_preview", swallowing)
+    monkeypatch.setattr(preview, "render_preview", swallowing)
     out = tmp_path / "out"
     code, _, err = _cli(["reconstruct", scan, "-o", out, "--quiet"], capsys)
     assert code == 130 and err.strip().splitlines()[-1] == "polysim: interrupted"
@@ -269,17 +269,17 @@ def test_a_swallowed_ctrl_c_at_the_preview_still_stops_the_run(scan, tmp_path, c
 
 def _disk_full_at(monkeypatch, suffix: str) -> None:
     """Make every write of a ``suffix`` file fail as a full disk does (ENOSPC)."""
-    import polysim.atomic
+    import polysim.util.atomic as atomic
 
-    real = polysim.atomic.atomic_write
+    real = atomic.atomic_write
 
     def full(path, data):
         if str(path).endswith(suffix):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
         return real(path, data)
 
-    monkeypatch.setattr(polysim.atomic, "atomic_write", full)
-    for module in ("exporters.common", "exporters.mjcf", "exporters.urdf", "exporters.gltf", "polysim.pipeline"):
+    monkeypatch.setattr(atomic, "atomic_write", full)
+    for module in ("exporters.common", "exporters.mjcf", "exporters.urdf", "exporters.gltf", "polysim.io.polytopes_json"):
         monkeypatch.setattr(f"{module}.atomic_write", full)
 
 
@@ -379,7 +379,7 @@ def test_the_api_refuses_bad_seeds_and_configs(kwargs, words):
     ([[0, 0, 0], [1, "x", 0]], "strings"),
 ])
 def test_a_point_cloud_from_a_bad_list_says_why(points, words):
-    from polysim.cloud import PointCloud
+    from polysim.geometry.cloud import PointCloud
 
     with pytest.raises(PolysimError, match=words):
         PointCloud(points)
@@ -513,13 +513,13 @@ def test_malformed_polytopes_json_is_a_one_line_error(tmp_path, capsys, case):
 CUBE_OBJ = "".join(f"v {x} {y} {z}\n" for x, y, z in CUBE_V) + "".join(
     f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in CUBE_F)
 BAD_OBJ = {
-    "letters": (CUBE_OBJ + "f a b c\n", "line 21: face entry 'a' is not a vertex index"),
-    "empty_index": (CUBE_OBJ + "f /1 2 3\n", "face entry '/1' is not a vertex index"),
-    "huge_index": (CUBE_OBJ + "f 99999999999999999999 1 2\n", "face index 99999999999999999999 out of range"),
-    "index_0": (CUBE_OBJ + "f 0 1 2\n", "face index 0 out of range"),
-    "index_-99": (CUBE_OBJ + "f -99 1 2\n", "face index -99 out of range"),
+    "letters": (CUBE_OBJ + "f a b c\n", "OBJ line 21: malformed face 'f a b c'"),
+    "empty_index": (CUBE_OBJ + "f /1 2 3\n", "OBJ line 21: malformed face 'f /1 2 3'"),
+    "huge_index": (CUBE_OBJ + "f 99999999999999999999 1 2\n", "face index out of range (the file has 8 vertices)"),
+    "index_0": (CUBE_OBJ + "f 0 1 2\n", "face index out of range"),
+    "index_-99": (CUBE_OBJ + "f -99 1 2\n", "face index out of range"),
     "nan_vertex": (CUBE_OBJ.replace("v 0 0 0", "v nan 0 0", 1), "NaN or infinite"),
-    "short_vertex": (CUBE_OBJ.replace("v 0 0 0", "v 0 0", 1), "malformed vertex line"),
+    "short_vertex": (CUBE_OBJ.replace("v 0 0 0", "v 0 0", 1), "OBJ line 1: a vertex needs 3 coordinates"),
     "one_triangle": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "a solid needs at least 4"),
 }
 
@@ -552,7 +552,7 @@ def test_a_one_triangle_off_and_a_broken_glb_name_the_file_and_the_problem(tmp_p
 
 # --------------------------------------------------------------------- normals and scale
 def test_normals_that_all_point_one_way_are_re_estimated(tmp_path):
-    from polysim.cloud import PointCloud
+    from polysim.geometry.cloud import PointCloud
     from polysim.pipeline import reconstruct
 
     solid = get_solid("two_boxes")
@@ -569,8 +569,8 @@ def test_normals_that_all_point_one_way_are_re_estimated(tmp_path):
 
 @pytest.mark.parametrize("noise", [0.0, 0.003, 0.01, 0.02])
 def test_true_normals_are_never_taken_for_ones_that_ignore_the_geometry(noise):
-    from polysim.normals import normals_ignore_geometry
-    from polysim.shapes import SOLIDS, random_rigid_transform
+    from polysim.io.normals import normals_ignore_geometry
+    from polysim.evaluation.shapes import SOLIDS, random_rigid_transform
 
     for name in SOLIDS:
         solid = get_solid(name)

@@ -25,7 +25,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from polysim.check import QUICK, CheckConfig, check_asset
+    from polysim.checks import QUICK, CheckConfig, check_asset
     from polysim.errors import require_number
 
     require_number(args.max_vertices, "max_vertices", 4, integer=True)

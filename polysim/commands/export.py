@@ -34,16 +34,23 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from exporters import ExportOptions, export, read_parts
-    from polysim.errors import printable
+def export_options(args: argparse.Namespace):
+    """The parsed flags as ``exporters.ExportOptions``, once, at the command edge (validated there)."""
+    from exporters import ExportOptions
 
-    options = ExportOptions(  # validated before anything is read
+    return ExportOptions(
         density=args.density, mass=args.mass, friction=tuple(args.friction), condim=args.condim,
         margin=args.margin, maxhullvert=args.maxhullvert, freejoint=not args.fixed,
         mesh_format=args.mesh_format, package=args.package, ucx=args.ucx, hull=not args.no_hull,
         overwrite=args.overwrite,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    from exporters import export, read_parts
+    from polysim.errors import printable
+
+    options = export_options(args)  # every number checked before anything is read
     parts = read_parts(args.parts)
     name = args.name or args.parts.name.split(".")[0] or "object"
     written = export(parts, args.output, name, formats=args.formats, options=options)

@@ -14,7 +14,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from ._common import RawCloud, check_room, fail
+from polysim.io._common import RawCloud, check_room, fail
 
 #: Deflate cannot expand data by more than ~1032:1; a member claiming more is lying.
 _MAX_RATIO = 1100
@@ -24,6 +24,14 @@ def _checked_header(path: Path, handle: BinaryIO, available: int, what: str) -> 
     """Shape and dtype from an .npy header, refusing object dtypes and sizes beyond ``available``."""
     try:
         version = np.lib.format.read_magic(handle)
+        if version not in ((1, 0), (2, 0), (3, 0)):
+            raise ValueError(f"unknown format version {version}")
+        start = handle.tell()  # the header length, checked before numpy reads (and allocates) it
+        width = 2 if version == (1, 0) else 4
+        declared = int.from_bytes(handle.read(width), "little")
+        if declared > min(available, 1 << 20):
+            raise ValueError(f"the header claims {declared} bytes, more than the file holds")
+        handle.seek(start)
         if version == (1, 0):
             shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
         else:
