@@ -23,14 +23,15 @@ def convex_hull(vertices: np.ndarray, label: str = "part") -> trimesh.Trimesh:
     scale = np.abs(centred).max()
     if scale == 0 or np.linalg.svd(centred / scale, compute_uv=False)[2] < 1e-9 * np.sqrt(len(pts)):
         raise PolysimError(f"{label}: vertices are flat or collinear (no volume)")
-    try:
-        hull = trimesh.convex.convex_hull(pts, qhull_options="QbB Pp Qt")
+    centre = pts.mean(axis=0)
+    try:  # in a centred unit frame: trimesh's absolute merge tolerances hold at any scale or offset
+        hull = trimesh.convex.convex_hull((pts - centre) / scale, qhull_options="QbB Pp Qt")
     except Exception as exc:  # qhull raises its own error types for flat input
         raise PolysimError(f"{label}: cannot build a convex hull (flat or degenerate part)") from exc
     if hull.volume <= 0 or len(hull.faces) < 4:
         raise PolysimError(f"{label}: convex hull has no volume (flat or degenerate part)")
     hull.fix_normals()
-    return hull
+    return trimesh.Trimesh(np.asarray(hull.vertices) * scale + centre, np.asarray(hull.faces), process=False)
 
 
 def prepare_parts(parts: Sequence[trimesh.Trimesh], hull: bool = True) -> list[trimesh.Trimesh]:

@@ -170,7 +170,10 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     solver = SOLVERS[config.solver]
     rng = np.random.default_rng(seed if solver.seeded else 0)
     with progress.stage("load"):
-        cloud = load_input(cloud_or_path, config.normals)
+        given = load_input(cloud_or_path, config.normals)
+        # Every stage works on the cloud centred and scaled to a unit diagonal, so results do not
+        # depend on units or position (×1e12, an offset of 1e12); parts are mapped back at the end.
+        cloud, centre, scale = unit_frame(given)
     sampled = {"downsampled": False, "input_points": len(cloud), "output_points": len(cloud)}
     if config.max_points is not None and len(cloud) > config.max_points:
         with progress.stage("downsample"):
@@ -218,9 +221,46 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                 continue
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
+    if not sampled["downsampled"]:
+        out_cloud = given
+    else:
+        out_cloud = dataclasses.replace(cloud, points=cloud.points * scale + centre,
+                                        plane_equations=_planes_back(cloud.plane_equations, centre, scale))
     return Reconstruction(
-        polytopes=parts, planes=planes, clusters=clusters, structured=structured,
-        timings=dict(progress.timings), config=config, cloud=cloud, name=cloud.name,
-        units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal),
+        polytopes=[_part_back(p, centre, scale) for p in parts],
+        planes=dataclasses.replace(planes, equations=_planes_back(planes.equations, centre, scale)),
+        clusters=clusters,
+        structured=dataclasses.replace(structured, points=structured.points * scale + centre,
+                                       epsilon=float(structured.epsilon) * scale),
+        timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
+        units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
         info={"time_limit_reached": deadline.hit, "downsample": sampled},
     )
+
+
+def unit_frame(cloud: PointCloud) -> tuple[PointCloud, np.ndarray, float]:
+    """The cloud moved and scaled so that its bounding box is centred on the origin with a unit
+    diagonal (normals unchanged), and the ``centre`` and ``scale`` that map it back:
+    ``x = x_unit * scale + centre``. Computed in halves, so no coordinate overflows."""
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    centre, half = 0.5 * lo + 0.5 * hi, 0.5 * hi - 0.5 * lo
+    top = float(np.max(half))
+    scale = 2.0 * top * float(np.linalg.norm(half / top)) if top > 0 else 1.0
+    equations = cloud.plane_equations
+    if equations is not None:  # n·x = d  ->  n·x_unit = (d - n·centre) / scale
+        equations = np.column_stack([equations[:, :3], (equations[:, 3] - equations[:, :3] @ centre) / scale])
+    unit = PointCloud((cloud.points - centre) / scale, cloud.normals, cloud.plane_labels, equations, cloud.name,
+                      dict(cloud.meta))
+    return unit, centre, scale
+
+
+def _planes_back(equations: np.ndarray | None, centre: np.ndarray, scale: float) -> np.ndarray | None:
+    if equations is None or len(equations) == 0:
+        return equations
+    return np.column_stack([equations[:, :3], equations[:, 3] * scale + equations[:, :3] @ centre])
+
+
+def _part_back(part: Part, centre: np.ndarray, scale: float) -> Part:
+    """A part found in the unit frame, in the input's units and frame."""
+    return dataclasses.replace(part, planes=_planes_back(part.planes, centre, scale),
+                               vertices=part.vertices * scale + centre)

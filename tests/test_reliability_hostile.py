@@ -581,3 +581,32 @@ def test_true_normals_are_never_taken_for_ones_that_ignore_the_geometry(noise):
         rot = random_rigid_transform(1, size=solid.diagonal)[:3, :3]
         up = np.tile([0.0, 0.0, 1.0], (len(cloud), 1))
         assert normals_ignore_geometry(cloud.points @ rot.T, up), (name, noise)
+
+
+@pytest.mark.parametrize("factor,offset", [(1e12, 0.0), (1.0, 1e12)], ids=["x1e12", "offset 1e12"])
+def test_huge_coordinates_give_the_parts_without_tracebacks_or_warnings(tmp_path, capsys, factor, offset):
+    """The reconstruction runs in a unit frame (same parts as at scale 1); exporters and the check's
+    convexity report work in a centred unit frame too. The drops may fail (MuJoCo cannot simulate a
+    1e12 m object, nor hold a part's shape at 1e12 in float32): the check then says FAIL, honestly."""
+    import warnings
+
+    cloud = sample_surface(get_solid("two_boxes"), 4000, noise=0.002, random_state=0)
+    scan = save_ply(tmp_path / "huge.ply", cloud.points * factor + offset, cloud.normals)
+    out = tmp_path / "out"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        code, stdout, err = _cli(["reconstruct", scan, "-o", out, "--quiet", "--no-preview"], capsys)
+    assert code == 0, err
+    assert "Traceback" not in err and "RuntimeWarning" not in err
+    doc = json.loads((out / "huge.polytopes.json").read_text())
+    assert len(doc["polytopes"]) == 2
+    volume = sum(abs(trimesh_volume(p)) for p in doc["polytopes"]) / factor ** 3
+    assert volume == pytest.approx(get_solid("two_boxes").volume, rel=0.05)
+
+
+def trimesh_volume(item: dict) -> float:
+    import trimesh
+
+    v = np.asarray(item["vertices"], dtype=np.float64)
+    v = v - v.mean(axis=0)
+    return float(trimesh.Trimesh(v, np.asarray(item["faces"]), process=False).volume)

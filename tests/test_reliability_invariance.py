@@ -1,7 +1,8 @@
 """Invariance: the same scan moved, rotated or rescaled gives the same answer.
 
 A test solid's scan (10k points, 0.3% noise, 1% outliers) is reconstructed as is and after a
-random rigid motion, a uniform scale of ×0.001 and ×1000, and an offset of 1e6 along every axis.
+random rigid motion, a uniform scale of ×0.001, ×1000 and ×1e12, an offset of 1e6 and of 1e12 along
+every axis, and ×1e-9 with an offset of 1e3.
 Each result is mapped back into the solid's own frame and judged there: the same part count as the
 untransformed run and a volume IoU against the true solid within 0.01 of the untransformed run's.
 """
@@ -39,6 +40,9 @@ TRANSFORMS = {
     "x0.001": lambda solid: _scale(1e-3),
     "x1000": lambda solid: _scale(1e3),
     "offset 1e6": lambda solid: _offset(1e6),
+    "x1e12": lambda solid: _scale(1e12),
+    "offset 1e12": lambda solid: _offset(1e12),
+    "x1e-9 offset 1e3": lambda solid: _offset(1e3) @ _scale(1e-9),
 }
 
 

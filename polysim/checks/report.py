@@ -293,6 +293,8 @@ def _mujoco_hull_vertices(vertices: np.ndarray, faces: np.ndarray) -> tuple[int,
 def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckConfig()) -> PartReport:
     """Convexity, closure, winding, degeneracy, budget and thinness of one collision mesh."""
     verts = np.asarray(mesh.vertices, np.float64)
+    if len(verts):  # centred: every measure is translation-invariant, and qhull keeps its digits far out
+        verts = verts - (0.5 * verts.min(axis=0) + 0.5 * verts.max(axis=0))
     faces = np.asarray(mesh.faces, np.int64)
     diag = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0))) if len(verts) else 0.0
     if len(verts) < 4 or len(faces) < 4 or diag <= 0:
@@ -314,7 +316,7 @@ def part_report(mesh: trimesh.Trimesh, name: str, config: CheckConfig = CheckCon
     pairs = cKDTree(verts).query_pairs(config.duplicate_tol * diag)
     duplicates = len({j for _, j in pairs})
     try:
-        extreme = trimesh.convex.convex_hull(verts).vertices
+        extreme = trimesh.convex.convex_hull(verts / diag).vertices * diag  # unit scale: trimesh's tolerances
     except Exception:  # flat input: qhull refuses
         extreme = verts
     non_extreme = max(len(verts) - duplicates - len(extreme), 0)
