@@ -107,10 +107,22 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     for node in names:
         if node not in scene.graph.nodes_geometry:
             raise PolysimError(f"{path}: collider node {node!r} has no mesh")
-        transform, geom = scene.graph[node]
-        mesh = scene.geometry[geom].copy()
-        mesh.apply_transform(transform)
-        mesh = trimesh.Trimesh(mesh.vertices @ Z_UP_TO_Y_UP, mesh.faces, process=True)
+        try:  # trimesh reads buffers lazily: a lying accessor surfaces only here
+            transform, geom = scene.graph[node]
+            source = scene.geometry[geom]
+            vertices = np.asarray(source.vertices, dtype=np.float64)
+            faces = np.asarray(source.faces, dtype=np.int64).reshape(-1, 3)
+            if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+                raise PolysimError(f"{path}: collider node {node!r}: face index out of range "
+                                   f"({len(vertices)} vertices)")
+            moved = vertices @ np.asarray(transform, dtype=np.float64)[:3, :3].T + np.asarray(transform)[:3, 3]
+            if not np.all(np.isfinite(moved)):
+                raise PolysimError(f"{path}: collider node {node!r} has NaN or infinite coordinates")
+            mesh = trimesh.Trimesh(moved @ Z_UP_TO_Y_UP, faces, process=True)
+        except PolysimError:
+            raise
+        except Exception as exc:
+            raise PolysimError(f"{path}: cannot read glTF node {node!r}: {describe(exc)}") from exc
         parts.append(_named(mesh, node))
     if not parts:
         raise PolysimError(f"{path}: no meshes in glTF file")

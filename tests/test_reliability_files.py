@@ -15,6 +15,10 @@ shapes and dtypes, zip members that lie about their size). For every file:
   buffers there), and runs under an address-space limit ``AS_MARGIN`` above the process's current
   size, so an allocation the tracer cannot see fails too.
 
+The readers ``polysim export`` and ``polysim check`` reach through ``exporters.read_parts`` (OBJ
+objects, ``.polytopes.json``, glTF collider metadata) are fuzzed the same way at the end: byte
+mutations of seed files and grammars of hostile JSON values at every collider and polytope field.
+
 ``tests/test_io.py`` has a small seeded byte fuzz of the same seeds; this one adds the header
 grammars, npy/npz, STL and text formats, packed-integer mutations, and the time/memory bounds.
 Deterministic (``derandomize=True``, no example database), a fixed number of examples per family.
@@ -23,6 +27,7 @@ Deterministic (``derandomize=True``, no example database), a fixed number of exa
 from __future__ import annotations
 
 import io
+import json
 import resource
 import signal
 import struct
@@ -474,3 +479,183 @@ def test_the_memory_guard_is_armed(guarded):
     'not enough memory' check above would catch a reader that tried one)."""
     with pytest.raises(MemoryError):
         np.ones(2 * AS_MARGIN // 8)
+
+
+# ------------------------------------------------------------------- parts readers (export, check)
+# ``polysim export`` and ``polysim check`` read convex parts through ``exporters.read_parts``: OBJ
+# objects, ``.polytopes.json`` and glTF collider metadata (KHR_physics_rigid_bodies/OMI_physics_*).
+# Same bounds as above; every file must give finite, solid parts or a one-line PolysimError naming it.
+PARTS_EXAMPLES = 100
+
+
+def judge_parts(folder: Path, name: str, data: bytes, family: str) -> None:
+    from exporters import read_parts
+
+    path = folder / name
+    path.write_bytes(data)
+    counts = OUTCOMES.setdefault(family, {"ok": 0, "error": 0})
+    tracemalloc.start()
+    signal.alarm(HANG_SECONDS)
+    try:
+        try:
+            parts = read_parts(path)
+        except PolysimError as exc:
+            message = str(exc)
+            assert "\n" not in message and str(path) in message, message
+            counts["error"] += 1
+        else:
+            assert parts and all(np.all(np.isfinite(p.vertices)) and len(p.faces) >= 4 for p in parts)
+            counts["ok"] += 1
+    finally:
+        signal.alarm(0)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    assert peak <= PEAK_BYTES, f"{family}: {peak / 2**20:.0f} MiB allocated for a {len(data)}-byte file"
+
+
+def _parts_obj() -> bytes:
+    lines = []
+    for k, shift in enumerate((0.0, 2.0)):
+        lines.append(f"o part{k}")
+        lines += [f"v {x + shift:g} {y:g} {z:g}" for x, y, z in CUBE]
+        lines += ["f " + " ".join(str(8 * k + i + 1) for i in q) for q in QUADS]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _polytopes_doc() -> dict:
+    tris = TRIS.tolist()
+    return {"schema": 1, "units": "m", "polytopes": [
+        {"vertices": CUBE.tolist(), "faces": tris},
+        {"planes": [[1, 0, 0, 3], [-1, 0, 0, -2], [0, 1, 0, 1], [0, -1, 0, 0], [0, 0, 1, 1], [0, 0, -1, 0]]},
+    ]}
+
+
+def _parts_glb() -> bytes:
+    import tempfile
+
+    from exporters import export
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return export([get_solid("two_boxes").parts[i].mesh() for i in (0, 1)], tmp, "m",
+                      formats=("gltf",))["gltf"].read_bytes()
+
+
+PARTS_SEEDS = {
+    "parts_obj": ("parts.obj", _parts_obj()),
+    "parts_polytopes_json": ("parts.polytopes.json", json.dumps(_polytopes_doc()).encode()),
+    "parts_glb": ("parts.glb", _parts_glb()),
+}
+
+
+@pytest.mark.parametrize("family", sorted(PARTS_SEEDS))
+def test_mutated_parts_files(family, tmp_path, guarded):
+    name, seed = PARTS_SEEDS[family]
+
+    @settings(FUZZ, max_examples=PARTS_EXAMPLES)
+    @given(st.lists(mutation, min_size=1, max_size=6))
+    def run(steps):
+        judge_parts(tmp_path, name, mutate(seed, steps), family)
+
+    run()
+    counts = OUTCOMES[family]
+    assert counts["ok"] > 0 and counts["error"] > 0, counts
+
+
+# JSON values a hostile file may put anywhere: wrong types, huge/negative/non-integer numbers, ragged lists.
+json_scalar = st.one_of(
+    st.none(), st.booleans(), st.integers(-(10**20), 10**20), st.sampled_from([-7, -1, 0, 1, 2, 3, 7, 99]),
+    st.floats(allow_nan=False, allow_infinity=False), st.sampled_from([1e300, -1e300, 1e-300, 0.5]),
+    st.text(max_size=4),
+)
+json_value = st.recursive(json_scalar, lambda inner: st.one_of(
+    st.lists(inner, max_size=5), st.dictionaries(st.sampled_from(["vertices", "faces", "planes", "node", "shape",
+                                                                   "type", "x"]), inner, max_size=3)), max_leaves=12)
+coordinate = st.one_of(st.floats(-2, 2, allow_nan=False), json_scalar)
+row3 = st.lists(coordinate, min_size=2, max_size=4)
+
+
+@st.composite
+def polytopes_files(draw) -> bytes:
+    doc = _polytopes_doc()
+    items = doc["polytopes"]
+    for _ in range(draw(st.integers(1, 4))):
+        which = draw(st.integers(0, len(items) - 1)) if items else 0
+        kind = draw(st.sampled_from(["item", "vertex", "face", "plane", "field", "list"]))
+        if kind == "item" or not items:
+            items.insert(which, draw(json_value))
+        elif not isinstance(items[which], dict):
+            continue
+        elif kind == "vertex" and "vertices" in items[which]:
+            v = items[which]["vertices"]
+            v[draw(st.integers(0, len(v) - 1))] = draw(row3)
+        elif kind == "face" and "faces" in items[which]:
+            f = items[which]["faces"]
+            f[draw(st.integers(0, len(f) - 1))] = draw(st.lists(json_scalar, min_size=2, max_size=4))
+        elif kind == "plane" and "planes" in items[which]:
+            p = items[which]["planes"]
+            p[draw(st.integers(0, len(p) - 1))] = draw(st.lists(coordinate, min_size=3, max_size=5))
+        elif kind == "field":
+            items[which][draw(st.sampled_from(["vertices", "faces", "planes"]))] = draw(json_value)
+        else:
+            doc["polytopes"] = draw(st.one_of(json_value, st.just(items)))
+    return json.dumps(doc, allow_nan=False).encode()
+
+
+GLB_PATHS = [("nodes",), ("extensions",), ("nodes", 1), ("nodes", 1, "extensions"),
+             ("nodes", 1, "extensions", "KHR_physics_rigid_bodies"),
+             ("nodes", 1, "extensions", "KHR_physics_rigid_bodies", "collider"),
+             ("nodes", 1, "extensions", "KHR_physics_rigid_bodies", "collider", "geometry"),
+             ("nodes", 1, "extensions", "KHR_physics_rigid_bodies", "collider", "geometry", "node"),
+             ("nodes", 2, "extensions", "OMI_physics_body", "collider", "shape"),
+             ("extensions", "OMI_physics_shape"), ("extensions", "OMI_physics_shape", "shapes"),
+             ("extensions", "OMI_physics_shape", "shapes", 0), ("nodes", 0, "name"), ("nodes", 1, "name")]
+
+
+def _holds(container, key) -> bool:
+    if isinstance(container, dict):
+        return key in container
+    return isinstance(container, list) and isinstance(key, int) and key < len(container)
+
+
+@st.composite
+def glb_collider_files(draw) -> bytes:
+    from exporters.gltf import read_glb_json
+
+    data = PARTS_SEEDS["parts_glb"][1]
+    doc = read_glb_json(data)
+    for _ in range(draw(st.integers(1, 3))):
+        path = draw(st.sampled_from(GLB_PATHS))
+        target = doc
+        for key in path[:-1]:
+            if not _holds(target, key):
+                break
+            target = target[key]
+        else:
+            if isinstance(target, dict) or _holds(target, path[-1]):
+                target[path[-1]] = draw(json_value)
+    length = struct.unpack_from("<I", data, 12)[0]
+    chunk = json.dumps(doc).encode()
+    chunk += b" " * (-len(chunk) % 4)
+    body = struct.pack("<I4s", len(chunk), b"JSON") + chunk + data[20 + length:]
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+PARTS_GRAMMARS = {
+    "polytopes_json": ("parts.polytopes.json", polytopes_files()),
+    "glb_colliders": ("parts.glb", glb_collider_files()),
+    "obj_parts": ("parts.obj", st.lists(st.one_of(obj_line, st.sampled_from(["o a", "g", "o", "g b c"])),
+                                        max_size=30).map(lambda ls: "\n".join(ls).encode())),
+}
+
+
+@pytest.mark.parametrize("family", sorted(PARTS_GRAMMARS))
+def test_hostile_parts_files(family, tmp_path, guarded):
+    name, files = PARTS_GRAMMARS[family]
+
+    @settings(FUZZ, max_examples=PARTS_EXAMPLES)
+    @given(files)
+    def run(data):
+        judge_parts(tmp_path, name, data, "parts-grammar-" + family)
+
+    run()
+    assert OUTCOMES["parts-grammar-" + family]["error"] > 0
