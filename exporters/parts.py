@@ -17,6 +17,19 @@ from polysim.io.mesh import read_gltf_scene, read_obj_objects
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 
 
+def solid_mesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    """``trimesh.Trimesh(vertices, faces, process=True)`` (duplicate vertices merged, degenerate faces
+    dropped) computed in a centred unit frame: trimesh's merge rounds to absolute digits, which
+    overflows int64 at coordinates near 1e12."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if len(vertices) == 0:
+        return trimesh.Trimesh(vertices, faces, process=True)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre, scale = 0.5 * lo + 0.5 * hi, float(np.max(0.5 * hi - 0.5 * lo)) or 1.0
+    unit = trimesh.Trimesh((vertices - centre) / scale, faces, process=True)
+    return trimesh.Trimesh(np.asarray(unit.vertices) * scale + centre, np.asarray(unit.faces), process=False)
+
+
 def _named(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     mesh.metadata["name"] = name
     return mesh
@@ -38,7 +51,7 @@ def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
         used, inverse = np.unique(raw.faces, return_inverse=True)
         if not np.all(np.isfinite(raw.vertices[used])):  # before trimesh, which would drop them silently
             raise PolysimError(f"{path}: object {label!r} has vertices with NaN or infinite coordinates")
-        mesh = trimesh.Trimesh(raw.vertices[used], inverse.reshape(-1, 3), process=True)
+        mesh = solid_mesh(raw.vertices[used], inverse.reshape(-1, 3))
         parts.append(_named(mesh, label))
     if len(parts) == 1:
         return _split_components(parts[0], parts[0].metadata["name"])
@@ -118,7 +131,7 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
             moved = vertices @ np.asarray(transform, dtype=np.float64)[:3, :3].T + np.asarray(transform)[:3, 3]
             if not np.all(np.isfinite(moved)):
                 raise PolysimError(f"{path}: collider node {node!r} has NaN or infinite coordinates")
-            mesh = trimesh.Trimesh(moved @ Z_UP_TO_Y_UP, faces, process=True)
+            mesh = solid_mesh(moved @ Z_UP_TO_Y_UP, faces)
         except PolysimError:
             raise
         except Exception as exc:

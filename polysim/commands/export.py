@@ -50,7 +50,10 @@ def run(args: argparse.Namespace) -> int:
     from exporters import export, read_parts
     from polysim.errors import printable
 
+    from polysim.util.atomic import check_output_folder
+
     options = export_options(args)  # every number checked before anything is read
+    check_output_folder(args.output)  # and the folder, so a long read is not wasted
     parts = read_parts(args.parts)
     name = args.name or args.parts.name.split(".")[0] or "object"
     written = export(parts, args.output, name, formats=args.formats, options=options)

@@ -56,9 +56,7 @@ def check_output_folder(outdir: Path | str) -> Path:
     if os.path.lexists(outdir) and not outdir.is_dir():
         raise PolysimError(f"{outdir}: exists and is not a folder")
     probe = outdir if outdir.is_dir() else _nearest_existing(outdir)
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise PolysimError(f"{outdir}: cannot write here (no permission)")
-    try:
+    try:  # a real write says why it cannot be (read-only file system, permission denied, ...)
         os.rmdir(tempfile.mkdtemp(prefix=".polysim-probe-", dir=probe))
     except OSError as exc:
         raise PolysimError(f"{outdir}: cannot write here ({exc.strerror or exc})") from exc
