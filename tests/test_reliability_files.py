@@ -33,6 +33,7 @@ import signal
 import struct
 import tracemalloc
 import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -90,14 +91,26 @@ def guarded():
 OUTCOMES: dict[str, dict[str, int]] = {}
 
 
+@contextmanager
+def bounded(data: bytes, family: str):
+    """Run the block under the alarm and tracemalloc, then check its peak against ``PEAK_BYTES``."""
+    tracemalloc.start()
+    signal.alarm(HANG_SECONDS)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    assert peak <= PEAK_BYTES, f"{family}: {peak / 2**20:.0f} MiB allocated for a {len(data)}-byte file"
+
+
 def judge(folder: Path, suffix: str, data: bytes, family: str) -> None:
     """Write ``data`` as a ``suffix`` file and check the reader and ``load`` on it (see module doc)."""
     path = folder / f"fuzz{suffix}"
     path.write_bytes(data)
     counts = OUTCOMES.setdefault(family, {"ok": 0, "error": 0})
-    tracemalloc.start()
-    signal.alarm(HANG_SECONDS)
-    try:
+    with bounded(data, family):
         try:
             READERS[suffix](path)
         except PolysimError as exc:
@@ -113,11 +126,6 @@ def judge(folder: Path, suffix: str, data: bytes, family: str) -> None:
             assert len(cloud) >= 4 and np.all(np.isfinite(cloud.points))
             assert np.allclose(np.linalg.norm(cloud.normals, axis=1), 1.0, atol=1e-6)
             counts["ok"] += 1
-    finally:
-        signal.alarm(0)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-    assert peak <= PEAK_BYTES, f"{family}: {peak / 2**20:.0f} MiB allocated for a {len(data)}-byte file"
 
 
 # ------------------------------------------------------------------------------------ seed files
@@ -496,9 +504,7 @@ def judge_parts(folder: Path, name: str, data: bytes, family: str) -> None:
     path = folder / name
     path.write_bytes(data)
     counts = OUTCOMES.setdefault(family, {"ok": 0, "error": 0})
-    tracemalloc.start()
-    signal.alarm(HANG_SECONDS)
-    try:
+    with bounded(data, family):
         try:
             parts = read_parts(path)
         except PolysimError as exc:
@@ -508,11 +514,6 @@ def judge_parts(folder: Path, name: str, data: bytes, family: str) -> None:
         else:
             assert parts and all(np.all(np.isfinite(p.vertices)) and len(p.faces) >= 4 for p in parts)
             counts["ok"] += 1
-    finally:
-        signal.alarm(0)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-    assert peak <= PEAK_BYTES, f"{family}: {peak / 2**20:.0f} MiB allocated for a {len(data)}-byte file"
 
 
 def _parts_obj() -> bytes:

@@ -13,7 +13,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -25,9 +24,8 @@ from polysim.cli import main  # noqa: E402
 from polysim.errors import PolysimError, printable  # noqa: E402
 from polysim.io import save_ply  # noqa: E402
 from polysim.evaluation.shapes import get_solid, sample_surface  # noqa: E402
+from test_reliability_interrupt import ENV, TIMEOUT, _interrupt, _polysim  # noqa: E402
 
-ENV = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
-TIMEOUT = 180
 ESCAPE = "\x1b]0;PWNED\x07\x1b[2J\x1b[31m"
 
 
@@ -201,28 +199,6 @@ def test_a_read_only_output_folder_is_refused_before_the_reconstruction(scan, tm
 
 
 # ------------------------------------------------------------------ all outputs or none of them
-def _polysim(*args) -> list[str]:
-    return [sys.executable, "-m", "polysim", *map(str, args)]
-
-
-def _signal_at(command: list[str], sig: int, marker: str) -> tuple[int, str]:
-    """Run ``command`` and send ``sig`` once ``marker`` appears on its stderr; (exit code, stderr)."""
-    proc = subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
-    seen = []
-    deadline = time.monotonic() + TIMEOUT
-    for line in proc.stderr:
-        seen.append(line)
-        if marker in line:
-            proc.send_signal(sig)
-            break
-        assert time.monotonic() < deadline, "the run never reached the marker"
-    else:
-        proc.wait(TIMEOUT)
-        pytest.fail(f"the run ended before {marker!r}: {''.join(seen)}")
-    _, rest = proc.communicate(timeout=TIMEOUT)
-    return proc.returncode, "".join(seen) + rest
-
-
 def _visible(folder: Path) -> list[Path]:
     return [p for p in folder.rglob("*") if not any(part.startswith(".") for part in p.relative_to(folder).parts)]
 
@@ -232,7 +208,7 @@ def _visible(folder: Path) -> list[Path]:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL], ids=["TERM", "INT", "KILL"])
 def test_a_run_stopped_in_the_preview_or_the_check_leaves_nothing(scan, tmp_path, sig, marker):
     out = tmp_path / "out"
-    code, err = _signal_at(_polysim("reconstruct", scan, "-o", out), sig, marker)
+    code, err = _interrupt(_polysim("reconstruct", scan, "-o", out), sig, marker)
     assert code == {signal.SIGTERM: 143, signal.SIGINT: 130}.get(sig, -sig), err
     assert "Traceback" not in err
     assert not out.exists()  # not even the folder: it appears, whole, by one rename
@@ -244,6 +220,7 @@ def test_a_run_stopped_in_the_preview_or_the_check_leaves_nothing(scan, tmp_path
     assert {p.suffix for p in _visible(out)} >= {".json", ".png", ".xml", ".urdf", ".glb", ".obj"}
 
 
+@pytest.mark.slow
 def test_a_swallowed_ctrl_c_at_the_preview_still_stops_the_run(scan, tmp_path, capsys, monkeypatch):
     """A library that catches the KeyboardInterrupt raised in its code (as GL bindings can) must not
     make polysim finish the run: the signal is remembered and ends it before anything is moved in."""
@@ -283,6 +260,7 @@ def _disk_full_at(monkeypatch, suffix: str) -> None:
         monkeypatch.setattr(f"{module}.atomic_write", full)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".png", ".glb", ".obj"])
 def test_a_full_disk_is_one_line_and_overwrite_never_mixes_two_runs(scan, tmp_path, capsys, monkeypatch, suffix):
     out = tmp_path / "out"
@@ -551,6 +529,7 @@ def test_a_one_triangle_off_and_a_broken_glb_name_the_file_and_the_problem(tmp_p
 
 
 # --------------------------------------------------------------------- normals and scale
+@pytest.mark.slow
 def test_normals_that_all_point_one_way_are_re_estimated(tmp_path):
     from polysim.geometry.cloud import PointCloud
     from polysim.pipeline import reconstruct
