@@ -53,7 +53,7 @@ def _unit_union(parts: Sequence[trimesh.Trimesh], centre: np.ndarray, scale: flo
     return manifold_to_trimesh(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add))
 
 
-def union_mesh(parts: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
+def hull_union_mesh(parts: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
     """The boolean union of the parts' convex hulls as one closed mesh (manifold3d, float64)."""
     centre, scale = _frame(parts)
     unit = _unit_union(parts, centre, scale)
