@@ -8,7 +8,7 @@ import unicodedata
 from pathlib import Path
 from typing import Iterable
 
-from polysim.util.atomic import atomic_write, unsafe_outputs
+from polysim.util.atomic import atomic_write, refuse_escaping
 from polysim.errors import PolysimError
 
 __all__ = ["atomic_write", "check_writable", "display_name", "mesh_bytes", "part_names", "safe_name"]
@@ -46,10 +46,7 @@ def check_writable(paths: Iterable[Path], overwrite: bool, outdir: Path | None =
     called before anything is written."""
     paths = [Path(p) for p in paths]
     if outdir is not None:
-        escaping = unsafe_outputs(paths, Path(outdir))
-        if escaping:
-            raise PolysimError(f"{escaping[0].parent}: a symlink that leads outside the output folder; "
-                               "remove it or choose another folder")
+        refuse_escaping(paths, Path(outdir))
     existing = [str(p) for p in paths if os.path.lexists(p)]
     if existing and not overwrite:
         more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""

@@ -82,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        PENDING.clear()  # this run's signals end with it (the API in the same process is not affected)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -49,14 +49,14 @@ class PolysimError(Exception):
         self.cli = printable(cli) if cli is not None else str(self)
 
 
-def require_number(value: object, name: str, low: float, low_ok: bool = True, integer: bool = False,
-                   option: str | None = None) -> None:
+def require_number(value: object, name: str, low: float, low_ok: bool = True, integer: bool = False) -> None:
     """Refuse ``value`` unless it is a finite real number (an integer when ``integer``) ≥ ``low``
-    (> ``low`` when not ``low_ok``); the message names ``name``, or ``option`` on the command line."""
+    (> ``low`` when not ``low_ok``); the message names ``name``, and ``--name`` on the command line."""
     kind = numbers.Integral if integer else numbers.Real
-    ok = isinstance(value, kind) and not isinstance(value, bool) and math.isfinite(value)
+    ok = isinstance(value, kind) and not isinstance(value, bool)
+    ok = ok and (isinstance(value, numbers.Integral) or math.isfinite(value))  # huge ints are finite
     ok = ok and (value >= low if low_ok else value > low)
     if not ok:
         what = f"{'an integer' if integer else 'a finite number'} {'≥' if low_ok else '>'} {low:g}"
         raise PolysimError(f"{name} must be {what}, got {value!r}",
-                           cli=f"{option or '--' + name.replace('_', '-')}: must be {what}, got {value!r}")
+                           cli=f"--{name.replace('_', '-')}: must be {what}, got {value!r}")

@@ -67,7 +67,7 @@ def _nearest_existing(path: Path) -> Path:
     path = path.absolute()
     while not path.is_dir():
         if os.path.lexists(path):
-                    raise PolysimError(f"{path}: exists and is not a folder")
+            raise PolysimError(f"{path}: exists and is not a folder")
         path = path.parent
     return path
 
@@ -79,9 +79,12 @@ def _inside(path: Path, root: Path) -> bool:
     return real == real_root or real.startswith(real_root.rstrip(os.sep) + os.sep)
 
 
-def unsafe_outputs(paths, outdir: Path) -> list[Path]:
-    """The planned outputs that a symlink inside ``outdir`` would send outside it."""
-    return [Path(p) for p in paths if not _inside(Path(p), outdir)]
+def refuse_escaping(paths, outdir: Path) -> None:
+    """Refuse outputs that a symlink inside ``outdir`` would send outside it (``assets -> ../x``)."""
+    escaping = [Path(p) for p in paths if not _inside(Path(p), outdir)]
+    if escaping:
+        raise PolysimError(f"{escaping[0].parent}: a symlink that leads outside the output folder; "
+                           "remove it or choose another folder")
 
 
 @contextmanager
@@ -123,10 +126,8 @@ def _commit(stage: Path, outdir: Path, stale) -> None:
     back (they are delivered once the renames are done)."""
     files = sorted(p for p in stage.rglob("*") if p.is_file())
     targets = [outdir / p.relative_to(stage) for p in files]
-    escaping = unsafe_outputs(targets, outdir) if os.path.lexists(outdir) else []
-    if escaping:
-        raise PolysimError(f"{escaping[0].parent}: a symlink that leads outside the output folder; "
-                           "remove it or choose another folder")
+    if os.path.lexists(outdir):  # again: a link may have appeared while the run worked
+        refuse_escaping(targets, outdir)
     blocked = {signal.SIGINT, signal.SIGTERM}
     held = threading.current_thread() is threading.main_thread()
     if held:
