@@ -12,22 +12,9 @@ import trimesh
 
 from polysim.errors import PolysimError, describe
 from polysim.io import polytopes_json
-from polysim.io.mesh import read_gltf_scene, read_obj_objects
+from polysim.io.mesh import read_gltf_scene, read_obj_objects, solid_mesh
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
-
-
-def solid_mesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
-    """``trimesh.Trimesh(vertices, faces, process=True)`` (duplicate vertices merged, degenerate faces
-    dropped) computed in a centred unit frame: trimesh's merge rounds to absolute digits, which
-    overflows int64 at coordinates near 1e12."""
-    vertices = np.asarray(vertices, dtype=np.float64)
-    if len(vertices) == 0:
-        return trimesh.Trimesh(vertices, faces, process=True)
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    centre, scale = 0.5 * lo + 0.5 * hi, float(np.max(0.5 * hi - 0.5 * lo)) or 1.0
-    unit = trimesh.Trimesh((vertices - centre) / scale, faces, process=True)
-    return trimesh.Trimesh(np.asarray(unit.vertices) * scale + centre, np.asarray(unit.faces), process=False)
 
 
 def _named(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:

@@ -565,22 +565,31 @@ def test_true_normals_are_never_taken_for_ones_that_ignore_the_geometry(noise):
 @pytest.mark.parametrize("factor,offset", [(1e12, 0.0), (1.0, 1e12)], ids=["x1e12", "offset 1e12"])
 def test_huge_coordinates_give_the_parts_without_tracebacks_or_warnings(tmp_path, capsys, factor, offset):
     """The reconstruction runs in a unit frame (same parts as at scale 1); exporters and the check's
-    convexity report work in a centred unit frame too. The drops may fail (MuJoCo cannot simulate a
-    1e12 m object, nor hold a part's shape at 1e12 in float32): the check then says FAIL, honestly."""
+    convexity report work in a centred unit frame too. What MuJoCo cannot do is said, never hidden:
+    the drops of a 1e12 m object fail (the check says FAIL), and at an offset of 1e12 float32 mesh
+    vertices coincide, so an MJCF is refused with MuJoCo's reason."""
     import warnings
 
     cloud = sample_surface(get_solid("two_boxes"), 4000, noise=0.002, random_state=0)
     scan = save_ply(tmp_path / "huge.ply", cloud.points * factor + offset, cloud.normals)
     out = tmp_path / "out"
+    formats = "mjcf,urdf,gltf" if offset == 0 else "urdf,gltf"
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        code, stdout, err = _cli(["reconstruct", scan, "-o", out, "--quiet", "--no-preview"], capsys)
+        code, stdout, err = _cli(["reconstruct", scan, "-o", out, "--quiet", "--no-preview", "--formats", formats],
+                                 capsys)
     assert code == 0, err
     assert "Traceback" not in err and "RuntimeWarning" not in err
     doc = json.loads((out / "huge.polytopes.json").read_text())
     assert len(doc["polytopes"]) == 2
     volume = sum(abs(trimesh_volume(p)) for p in doc["polytopes"]) / factor ** 3
     assert volume == pytest.approx(get_solid("two_boxes").volume, rel=0.05)
+    if offset:  # MuJoCo holds mesh vertices in float32: at 1e12 a part's corners coincide; said in one line
+        code, _, err = _cli(["export", out / "huge.polytopes.json", "-o", tmp_path / "mj", "--formats", "mjcf"],
+                            capsys)
+        _one_line_error(code, err)
+        assert "MuJoCo cannot build the MJCF" in err and "colocated vertices" in err
+        assert not (tmp_path / "mj").exists()
 
 
 def trimesh_volume(item: dict) -> float:

@@ -54,6 +54,21 @@ def _parse_obj(path: Path) -> tuple[np.ndarray, list[list[int]], list[tuple[str,
     return points, polygons, blocks
 
 
+def solid_mesh(vertices: np.ndarray, faces: np.ndarray):
+    """``trimesh.Trimesh(vertices, faces, process=True)`` (duplicate vertices merged, degenerate faces
+    dropped) computed in a centred unit frame: trimesh's merge rounds to absolute digits, which
+    overflows int64 near 1e12 and merges a whole part into one vertex at an offset of 1e12."""
+    import trimesh
+
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if len(vertices) == 0:
+        return trimesh.Trimesh(vertices, faces, process=True)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre, scale = 0.5 * lo + 0.5 * hi, float(np.max(0.5 * hi - 0.5 * lo)) or 1.0
+    unit = trimesh.Trimesh((vertices - centre) / scale, faces, process=True)
+    return trimesh.Trimesh(np.asarray(unit.vertices) * scale + centre, np.asarray(unit.faces), process=False)
+
+
 def read_obj(path: Path) -> RawMesh:
     """Wavefront OBJ: ``v`` and ``f`` lines (``i``, ``i/t``, ``i/t/n``, ``i//n``, negative indices)."""
     points, polygons, _ = _parse_obj(path)

@@ -17,6 +17,7 @@ import trimesh
 
 from polysim.errors import PolysimError, describe
 from polysim.geometry.polytope import Polytope
+from polysim.io.mesh import solid_mesh
 from polysim.util.atomic import atomic_write
 
 SCHEMA = 1
@@ -89,7 +90,7 @@ def read_meshes(path: str | os.PathLike) -> list[trimesh.Trimesh]:
             if faces.min() < 0 or faces.max() >= len(verts):
                 bad = faces.min() if faces.min() < 0 else faces.max()
                 raise PolysimError(f"{path}: {where}: face index {bad} out of range (0 to {len(verts) - 1})")
-            mesh = trimesh.Trimesh(verts, faces, process=True)
+            mesh = solid_mesh(verts, faces)  # merged in a unit frame: exact at any offset
         elif item.get("planes"):
             planes = _table(path, item["planes"], 4, f"{where} planes")
             try:
