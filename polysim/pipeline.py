@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from polysim import io
+from polysim.checks.fidelity import Fidelity, measure
 from polysim.config import Config
 from polysim.errors import PolysimError, require_number
 from polysim.geometry.box import close_open_sides
@@ -27,12 +28,13 @@ from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
-from polysim.solvers.problem import PolytopeCandidate, build_problems
+from polysim.solvers.problem import PolytopeCandidate, build_problems, object_target
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.planes import extract_planes
 from polysim.stages.structure import structure
 from polysim.util.deadline import Deadline
+from polysim.stages.volume import TargetVolume
 from polysim.util.progress import Progress
 
 __all__ = ["Config", "Part", "Reconstruction", "load_input", "reconstruct"]
@@ -76,6 +78,11 @@ class Reconstruction:
         name: the input's name (file stem), used for output files.
         units: the input's units ("input" when unknown).
         diagonal: the input's bounding-box diagonal (the scale of every relative threshold).
+        volume: the whole object's target volume (the one the solver fits with the default
+            ``volume.source``; built from the same samples otherwise), which fidelity judges against;
+            in the unit frame the stages work in (``unit_frame``: centred, unit diagonal).
+        fidelity: the parts measured against the cloud and that volume
+            (``polysim.checks.fidelity.Fidelity``), also written to the JSON.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
             (``polysim.io.downsample.downsample``'s info: ``downsampled``, ``input_points``,
             ``output_points``, ``cell``...).
@@ -92,6 +99,8 @@ class Reconstruction:
     units: str = "input"
     diagonal: float = 0.0
     info: dict = field(default_factory=dict, compare=False)
+    volume: TargetVolume | None = field(default=None, compare=False, repr=False)
+    fidelity: Fidelity | None = field(default=None, compare=False)
 
     def meshes(self) -> list:
         """One outward-wound convex ``trimesh.Trimesh`` per part."""
@@ -101,7 +110,8 @@ class Reconstruction:
         """The ``.polytopes.json`` text (``polysim.io.polytopes_json``). ``timings=False`` (default)
         writes an empty timings table so the file depends only on input, config and seed."""
         return polytopes_json.dumps(self.polytopes, self.units, self.timings if timings else {},
-                                    self.config.to_dict())
+                                    self.config.to_dict(),
+                                    self.fidelity.to_dict() if self.fidelity is not None else None)
 
     def write_json(self, path: str | os.PathLike, timings: bool = False) -> Path:
         """Write :meth:`to_json` atomically (temp file in the same folder, then rename)."""
@@ -198,8 +208,11 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("volume"):
         groups = [(c if clusters.method != "object" else -1, clusters.labels == c, clusters.plane_sets[c])
                   for c in range(clusters.count)]
+        extra = projected_inliers(cloud, planes)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
-                                  projected_inliers(cloud, planes))
+                                  extra)
+        target = (problems[0].volume if problems and config.volume.source == "object"
+                  else object_target(structured, extra, config.volume, diagonal))
     with progress.stage("polytopes"):
         deadline = Deadline(config.time_limit)
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
@@ -219,11 +232,15 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                 continue
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
+    with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
+        fidelity = measure([p.mesh() for p in parts], cloud, target=(target, float(structured.epsilon)))
+        fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
     if not sampled["downsampled"]:
         out_cloud = given
     else:
         out_cloud = dataclasses.replace(cloud, points=cloud.points * scale + centre,
-                                        plane_equations=_planes_back(cloud.plane_equations, centre, scale))
+                                        plane_equations=_planes_back(cloud.plane_equations, centre, scale),
+                                        meta=given.meta)
     return Reconstruction(
         polytopes=[_part_back(p, centre, scale) for p in parts],
         planes=dataclasses.replace(planes, equations=_planes_back(planes.equations, centre, scale)),
@@ -232,7 +249,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                        epsilon=float(structured.epsilon) * scale),
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
-        info={"time_limit_reached": deadline.hit, "downsample": sampled},
+        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
     )
 
 
@@ -247,8 +264,10 @@ def unit_frame(cloud: PointCloud) -> tuple[PointCloud, np.ndarray, float]:
     equations = cloud.plane_equations
     if equations is not None:  # n·x = d  ->  n·x_unit = (d - n·centre) / scale
         equations = np.column_stack([equations[:, :3], (equations[:, 3] - equations[:, :3] @ centre) / scale])
-    unit = PointCloud((cloud.points - centre) / scale, cloud.normals, cloud.plane_labels, equations, cloud.name,
-                      dict(cloud.meta))
+    meta = dict(cloud.meta)
+    if meta.get("mesh_vertices") is not None:  # a sampled mesh's own solid, judged by fidelity
+        meta["mesh_vertices"] = (np.asarray(meta["mesh_vertices"], dtype=np.float64) - centre) / scale
+    unit = PointCloud((cloud.points - centre) / scale, cloud.normals, cloud.plane_labels, equations, cloud.name, meta)
     return unit, centre, scale
 
 

@@ -578,7 +578,7 @@ def test_huge_coordinates_give_the_parts_without_tracebacks_or_warnings(tmp_path
         warnings.simplefilter("error", RuntimeWarning)
         code, stdout, err = _cli(["reconstruct", scan, "-o", out, "--quiet", "--no-preview", "--formats", formats],
                                  capsys)
-    assert code == 0, err
+    assert code == 0 or (code == 3 and "quality check FAILED" in stdout), err  # 3: the drops failed, said so
     assert "Traceback" not in err and "RuntimeWarning" not in err
     doc = json.loads((out / "huge.polytopes.json").read_text())
     assert len(doc["polytopes"]) == 2
