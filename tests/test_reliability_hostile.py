@@ -209,6 +209,9 @@ def _visible(folder: Path) -> list[Path]:
 def test_a_run_stopped_in_the_preview_or_the_check_leaves_nothing(scan, tmp_path, sig, marker):
     out = tmp_path / "out"
     code, err = _interrupt(_polysim("reconstruct", scan, "-o", out), sig, marker)
+    if code == 0:  # the stage was quicker than the signal: then the whole run is there, never a part
+        assert {p.suffix for p in _visible(out)} >= {".json", ".png", ".xml", ".urdf", ".glb", ".obj"}
+        return
     assert code == {signal.SIGTERM: 143, signal.SIGINT: 130}.get(sig, -sig), err
     assert "Traceback" not in err
     assert not out.exists()  # not even the folder: it appears, whole, by one rename
