@@ -6,4 +6,7 @@
 4. ``volume``     — the target volume each solver problem is scored against (§3.4).
    (then ``polysim.solvers`` turns each problem into polytope candidates)
 5. ``filter``     — the candidates kept as parts (§3.6).
+
+Mesh files take their own path: ``mesh_decompose`` splits the mesh's winding-number solid
+(``polysim.io.mesh_solid``) into convex parts within a tolerance (``polysim.mesh_reconstruct``).
 """
