@@ -24,6 +24,7 @@ from typing import Sequence
 import trimesh
 
 from polysim.errors import PolysimError
+from polysim.util.atomic import staged_output
 
 from .common import ASSETS, Prepared, prepare, write_part_files
 from .files import atomic_write, check_writable, safe_name
@@ -93,19 +94,24 @@ def export(
     prep = prepare(parts, name, options)
     for line in prep.warnings:
         print(f"polysim: warning: {line}", file=sys.stderr)
-    check_writable(planned_files(outdir, name, formats, options, prep), options.overwrite)
+    check_writable(planned_files(outdir, name, formats, options, prep), options.overwrite, outdir)
     shared = any(FORMATS[fmt].PART_FILES for fmt in formats)
-    if shared:
-        write_part_files(prep, outdir, options.mesh_format)
-    written: dict[str, Path] = {}
-    for fmt in formats:
-        written.update(FORMATS[fmt].write(prep, outdir, options))
-    if options.package:
-        for path in manifest_to_write(outdir, options.package):
-            atomic_write(path, package_xml(options.package, prep.title))
-        written["package"] = outdir / "package.xml"
-    if shared:
-        written["assets"] = outdir / ASSETS
+    # an older run's part files beyond the new count go too: the folder never mixes two runs
+    stale = planned_files(outdir, name, formats, options) if options.overwrite else []
+    manifests = manifest_to_write(outdir, options.package) if options.package else []
+    with staged_output(outdir, stale) as stage:  # all files appear together, or none
+        if shared:
+            write_part_files(prep, stage, options.mesh_format)
+        written: dict[str, Path] = {}
+        for fmt in formats:
+            written.update(FORMATS[fmt].write(prep, stage, options))
+        if options.package:
+            for path in manifests:
+                atomic_write(stage / path.relative_to(outdir), package_xml(options.package, prep.title))
+            written["package"] = stage / "package.xml"
+        if shared:
+            written["assets"] = stage / ASSETS
+        written = {key: outdir / path.relative_to(stage) for key, path in written.items()}
     return written
 
 

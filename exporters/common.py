@@ -10,8 +10,6 @@ from typing import Sequence
 import numpy as np
 import trimesh
 
-from polysim.errors import PolysimError
-
 from .files import atomic_write, display_name, mesh_bytes, part_names, safe_name
 from .hulls import prepare_parts
 from polysim.geometry.mass import MassProperties, union_mass_properties
@@ -67,14 +65,8 @@ class Prepared:
 
 def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions) -> Prepared:
     """Hull (optionally) and check the parts, name them, and compute the union's mass properties."""
-    if options.mesh_format not in ("obj", "stl"):
-        raise PolysimError(f"mesh format must be 'obj' or 'stl', got {options.mesh_format!r}")
-    if options.condim not in (1, 3, 4, 6):
-        raise PolysimError(f"condim must be 1, 3, 4 or 6, got {options.condim}")
     if options.package:
         check_package(options.package)
-    if not (np.isfinite(options.scale) and options.scale > 0):
-        raise PolysimError(f"scale must be a positive finite number, got {options.scale!r}")
     ready = prepare_parts(parts, hull=options.hull)
     if options.scale != 1.0:
         ready = [trimesh.Trimesh(p.vertices * options.scale, p.faces, process=False) for p in ready]

@@ -20,6 +20,8 @@ from pathlib import Path
 
 from lxml import etree
 
+from polysim.errors import PolysimError, describe
+
 from .common import ASSETS, Prepared, drop_position, fmt_floats
 from .files import atomic_write
 from .options import ExportOptions
@@ -94,7 +96,10 @@ def object_spec(prep: Prepared, options: ExportOptions, outdir: Path):
 
 def object_xml(prep: Prepared, options: ExportOptions, outdir: Path) -> bytes:
     """The object file (see the module doc); the assets must already be in ``outdir``."""
-    return object_spec(prep, options, outdir).to_xml().encode("utf-8")
+    try:
+        return object_spec(prep, options, outdir).to_xml().encode("utf-8")
+    except ValueError as exc:  # MuJoCo compiles the spec: e.g. vertices float32 cannot tell apart
+        raise PolysimError(f"{prep.title}: MuJoCo cannot build the MJCF: {describe(exc)}") from exc
 
 
 def _xml(root: etree._Element) -> bytes:

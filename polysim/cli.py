@@ -14,6 +14,7 @@ from importlib import import_module
 
 from polysim import __version__
 from polysim.errors import PolysimError
+from polysim.util.atomic import PENDING
 
 #: Exit status of an unexpected exception (EX_SOFTWARE): a crash is never a failed check (1).
 INTERNAL_ERROR = 70
@@ -46,11 +47,13 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
-    raise Terminated()
+    PENDING.append(Terminated())
+    raise PENDING[-1]
 
 
 def _on_sigint(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
-    raise Interrupted()
+    PENDING.append(Interrupted())  # kept: a library that swallows the exception cannot lose the signal
+    raise PENDING[-1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,10 +64,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     previous = {sig: signal.signal(sig, handler)
                 for sig, handler in ((signal.SIGTERM, _on_sigterm), (signal.SIGINT, _on_sigint))}
+    PENDING.clear()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        if PENDING:  # a signal whose exception something swallowed still ends the run
+            raise PENDING[0]
+        return code
     except PolysimError as exc:
-        print(f"polysim: error: {exc}", file=sys.stderr)
+        print(f"polysim: error: {exc.cli}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("polysim: interrupted", file=sys.stderr)
@@ -82,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        PENDING.clear()  # this run's signals end with it (the API in the same process is not affected)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,7 +19,7 @@ import trimesh
 from polysim import io
 from polysim.checks.fidelity import Fidelity, measure
 from polysim.config import Config
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, require_number
 from polysim.geometry.box import close_open_sides
 from polysim.geometry.cloud import PointCloud
 from polysim.geometry.frames import projected_inliers
@@ -84,7 +84,8 @@ class Reconstruction:
         units: the input's units ("input" when unknown).
         diagonal: the input's bounding-box diagonal (the scale of every relative threshold).
         volume: the whole object's target volume (the one the solver fits with the default
-            ``volume.source``; built from the same samples otherwise), which fidelity judges against.
+            ``volume.source``; built from the same samples otherwise), which fidelity judges against;
+            in the unit frame the stages work in (``unit_frame``: centred, unit diagonal).
         fidelity: the parts measured against the cloud and that volume
             (``polysim.checks.fidelity.Fidelity``), also written to the JSON.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
@@ -153,6 +154,11 @@ def _part(candidate: PolytopeCandidate) -> Part:
                 cluster=int(candidate.cluster))
 
 
+def check_seed(seed: object) -> None:
+    """Refuse a seed numpy's Generator cannot take (negative, fractional, not a number)."""
+    require_number(seed, "seed", 0, integer=True)
+
+
 def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | None = None, seed: int = 0,
                 progress: Progress | None = None) -> Reconstruction:
     """Reconstruct a solid as a union of convex polytopes bounded by its fitted planes.
@@ -170,6 +176,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     Raises:
         PolysimError: unreadable or unusable input, or a stage that found nothing to work with.
     """
+    check_seed(seed)
+    if config is not None and not isinstance(config, Config):
+        raise PolysimError(f"reconstruct: config must be a polysim Config or None, got {type(config).__name__}")
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
     if isinstance(cloud_or_path, (str, os.PathLike)) and is_mesh_file(cloud_or_path):
@@ -182,7 +191,10 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     solver = SOLVERS[config.solver]
     rng = np.random.default_rng(seed if solver.seeded else 0)
     with progress.stage("load"):
-        cloud = load_input(cloud_or_path, config.normals)
+        given = load_input(cloud_or_path, config.normals)
+        # Every stage works on the cloud centred and scaled to a unit diagonal, so results do not
+        # depend on units or position (×1e12, an offset of 1e12); parts are mapped back at the end.
+        cloud, centre, scale = unit_frame(given)
     deadline = Deadline(config.time_limit)  # the reconstruction's budget, from the loaded cloud on
     sampled = {"downsampled": False, "input_points": len(cloud), "output_points": len(cloud)}
     if config.max_points is not None and len(cloud) > config.max_points:
@@ -238,11 +250,52 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                 continue
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
-    with progress.stage("fidelity"):
+    with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
         fidelity = measure([p.mesh() for p in parts], cloud, target=(target, float(structured.epsilon)))
+        fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
+    if not sampled["downsampled"]:
+        out_cloud = given
+    else:
+        out_cloud = dataclasses.replace(cloud, points=cloud.points * scale + centre,
+                                        plane_equations=_planes_back(cloud.plane_equations, centre, scale),
+                                        meta=given.meta)
     return Reconstruction(
-        polytopes=parts, planes=planes, clusters=clusters, structured=structured,
-        timings=dict(progress.timings), config=config, cloud=cloud, name=cloud.name,
-        units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal),
+        polytopes=[_part_back(p, centre, scale) for p in parts],
+        planes=dataclasses.replace(planes, equations=_planes_back(planes.equations, centre, scale)),
+        clusters=clusters,
+        structured=dataclasses.replace(structured, points=structured.points * scale + centre,
+                                       epsilon=float(structured.epsilon) * scale),
+        timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
+        units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
         info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
     )
+
+
+def unit_frame(cloud: PointCloud) -> tuple[PointCloud, np.ndarray, float]:
+    """The cloud moved and scaled so that its bounding box is centred on the origin with a unit
+    diagonal (normals unchanged), and the ``centre`` and ``scale`` that map it back:
+    ``x = x_unit * scale + centre``. Computed in halves, so no coordinate overflows."""
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    centre, half = 0.5 * lo + 0.5 * hi, 0.5 * hi - 0.5 * lo
+    top = float(np.max(half))
+    scale = 2.0 * top * float(np.linalg.norm(half / top)) if top > 0 else 1.0
+    equations = cloud.plane_equations
+    if equations is not None:  # n·x = d  ->  n·x_unit = (d - n·centre) / scale
+        equations = np.column_stack([equations[:, :3], (equations[:, 3] - equations[:, :3] @ centre) / scale])
+    meta = dict(cloud.meta)
+    if meta.get("mesh_vertices") is not None:  # a sampled mesh's own solid, judged by fidelity
+        meta["mesh_vertices"] = (np.asarray(meta["mesh_vertices"], dtype=np.float64) - centre) / scale
+    unit = PointCloud((cloud.points - centre) / scale, cloud.normals, cloud.plane_labels, equations, cloud.name, meta)
+    return unit, centre, scale
+
+
+def _planes_back(equations: np.ndarray | None, centre: np.ndarray, scale: float) -> np.ndarray | None:
+    if equations is None or len(equations) == 0:
+        return equations
+    return np.column_stack([equations[:, :3], equations[:, 3] * scale + equations[:, :3] @ centre])
+
+
+def _part_back(part: Part, centre: np.ndarray, scale: float) -> Part:
+    """A part found in the unit frame, in the input's units and frame."""
+    return dataclasses.replace(part, planes=_planes_back(part.planes, centre, scale),
+                               vertices=part.vertices * scale + centre)

@@ -108,7 +108,7 @@ def asset_from_mujoco(path: Path) -> Asset:
         spec.compiler.fusestatic = False  # URDF links stay bodies, with their inertials
         model = spec.compile()
     except Exception as exc:
-        raise PolysimError(f"{path}: MuJoCo cannot compile it: {str(exc).splitlines()[0]}") from exc
+        raise PolysimError(f"{path}: MuJoCo cannot compile it: {' '.join(str(exc).split())}") from exc
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     # express everything in the frame of the free body when there is one (the object's own frame)

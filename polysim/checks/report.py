@@ -27,6 +27,7 @@ from polysim.checks.fidelity import Fidelity, FidelityThresholds, measure
 from polysim.checks.config import CheckConfig, QUICK
 from polysim.checks.convexity import part_report, PartReport
 from polysim.checks.drops import drop_test, DropReport, orientations
+from polysim.errors import printable
 from polysim.geometry.cloud import PointCloud
 
 
@@ -76,7 +77,8 @@ class CheckReport:
         return _jsonable(out)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False)
+        # ASCII-only, and DEL (which json leaves raw) escaped too: names from the file cannot drive a terminal
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False).replace("\x7f", "\\u007f")
 
     def table(self) -> str:
         """A readable summary: one line per part and per drop, then the failures."""
@@ -101,7 +103,7 @@ class CheckReport:
         lines += [f"  - {msg}" for msg in self.problems()]
         lines += [f"  - warning: {p.name}: {w}" for p in self.parts for w in p.warnings]
         lines.append("PASS" if self.passed else "FAIL")
-        return "\n".join(lines)
+        return "\n".join(printable(line) for line in lines)  # names come from the file: no escapes
 
 
 def _jsonable(value):

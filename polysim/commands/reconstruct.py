@@ -9,7 +9,7 @@ from pathlib import Path
 
 from exporters import ExportOptions
 from polysim.commands.asset_options import add_asset_arguments, export_options
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, printable
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
 
@@ -143,9 +143,11 @@ def build_config(options: ReconstructOptions):
 
 def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> int:
     """Run the pipeline on ``input_path`` and write everything into ``outdir``; print a summary."""
-    from polysim.pipeline import reconstruct
+    from polysim.pipeline import check_seed, reconstruct
+    from polysim.util.atomic import check_output_folder, staged_output
     from polysim.util.progress import Progress
 
+    check_seed(options.seed)
     config = build_config(options)
     if not Path(input_path).is_file():
         raise PolysimError(f"{input_path}: no such file")
@@ -168,48 +170,56 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
         check_package(assets.package)
     if assets.visual is None and Path(input_path).suffix.lower() in MESH_INPUTS:
         assets = dataclasses.replace(assets, visual=Path(input_path))  # a mesh keeps its own look
-    # Refuse before the (long) reconstruction: nothing is computed or written when an output exists.
+    # Refuse before the (long) reconstruction: nothing is computed or written when an output exists
+    # or the folder cannot be written.
     planned = [json_path, *([preview_path] if options.preview else []),
                *planned_files(outdir, title, options.formats, assets)]
-    check_writable(planned, options.overwrite)
+    check_output_folder(outdir)
+    check_writable(planned, options.overwrite, outdir)
     progress = Progress(quiet=options.quiet)
     result = reconstruct(input_path, config, seed=options.seed, progress=progress)
-    written = {}
-    if options.formats:
-        with progress.stage("export"):
-            written = export(result.meshes(), outdir, title, formats=options.formats, options=assets)
-    result.write_json(json_path, timings=options.timings)
+    # Everything (assets, JSON, preview) is staged and moved in together after the check: an
+    # interrupted or failed run leaves nothing, and --overwrite never mixes two runs' files.
+    stale = [*planned, preview_path] if options.overwrite else []
     fidelity = result.fidelity
-    if options.preview:
-        with progress.stage("preview"):
-            from polysim.evaluation.preview import render_preview
+    with staged_output(outdir, stale) as stage:
+        written = {}
+        if options.formats:
+            with progress.stage("export"):
+                written = export(result.meshes(), stage, title, formats=options.formats,
+                                 options=dataclasses.replace(assets, overwrite=True))
+        result.write_json(stage / json_path.name, timings=options.timings)
+        if options.preview:
+            with progress.stage("preview"):
+                from polysim.evaluation.preview import render_preview
 
-            render_preview(preview_path, result.cloud.points, result.meshes(), distances=fidelity.distances,
-                           tolerance=fidelity.fit_tolerance)
-    report = None
-    if options.check:
-        with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
-            from polysim.checks import QUICK, quick_check
+                render_preview(stage / preview_path.name, result.cloud.points, result.meshes(),
+                               distances=fidelity.distances, tolerance=fidelity.fit_tolerance)
+        report = None
+        if options.check:
+            with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
+                from polysim.checks import QUICK, quick_check
 
-            # the budget is the limit the exporter was asked to respect; physics in metres, as
-            # simulated; fidelity is the pipeline's, measured in input units on the same target
-            config = dataclasses.replace(QUICK, max_vertices=assets.maxhullvert)
-            report = dataclasses.replace(quick_check(scaled(result.meshes(), assets.scale), config),
-                                         fidelity=result.fidelity, against=result.name)
-        if not options.quiet:
-            print(report.table())
+                # the budget is the limit the exporter was asked to respect; physics in metres, as
+                # simulated; fidelity is the pipeline's, measured in input units on the same target
+                config = dataclasses.replace(QUICK, max_vertices=assets.maxhullvert)
+                report = dataclasses.replace(quick_check(scaled(result.meshes(), assets.scale), config),
+                                             fidelity=result.fidelity, against=result.name)
+        written = {key: outdir / path.relative_to(stage) for key, path in written.items()}
+    if report is not None and not options.quiet:
+        print(report.table())
     print(summary(result, input_path, report))
-    print(f"  json     {json_path}")
+    print(f"  json     {printable(json_path)}")
     if options.preview:
-        print(f"  preview  {preview_path}")
+        print(f"  preview  {printable(preview_path)}")
     for key, path in written.items():
-        print(f"  {'scene' if key == 'mjcf_scene' else key:8s} {path}")
+        print(f"  {'scene' if key == 'mjcf_scene' else key:8s} {printable(path)}")
     if "mjcf_scene" in written:
-        print(f"view it: python -m mujoco.viewer --mjcf {written['mjcf_scene']}")
+        print(f"view it: python -m mujoco.viewer --mjcf {printable(written['mjcf_scene'])}")
     if report is not None and not report.passed:
         problems = report.problems()
-        print(f"polysim: outputs written, but the quality check FAILED ({len(problems)} problem(s); "
-              f"first: {problems[0]}); exit status 3")
+        print(printable(f"polysim: outputs written, but the quality check FAILED ({len(problems)} problem(s); "
+                        f"first: {problems[0]}); exit status 3"))
         return 3
     return 0
 
@@ -257,7 +267,7 @@ def summary(result, input_path, check=None) -> str:
         verdict = "PASS" if check.passed else f"FAIL ({len(failures)} problem(s): {'; '.join(failures[:3])})"
         lines.append(f"  check    {verdict} [fidelity and quick MuJoCo check: {len(check.parts)} part(s), "
                      f"{len(check.drops)} drop(s)]")
-    return "\n".join(lines)
+    return "\n".join(printable(line) for line in lines)
 
 
 def run(args: argparse.Namespace) -> int:

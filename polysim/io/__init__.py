@@ -10,7 +10,8 @@ Normals policy (``normals=``):
     by ``polysim.io.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
     confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
     (PolyFit/abspy/CGAL files often store unoriented normals: ``cube.pwn``, ``test_points.vg``).
-    Missing (or zero-length) normals are estimated by PCA and oriented.
+    Missing (or zero-length) normals are estimated by PCA and oriented, and so are normals that
+    ignore the points' surface (``polysim.io.normals.normals_ignore_geometry``: all one way, say).
     ``"estimate"``: ignore file normals; estimate and orient.
     ``"orient"``: always re-orient the file's normal lines (estimate when missing).
     ``"keep"``: use file normals as stored (only normalised); estimate when missing.
@@ -30,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from polysim.geometry.cloud import PointCloud
-from polysim.errors import PolysimError
-from polysim.io.normals import NormalConfig, estimate_normals, orientation_signs, unit_vectors
+from polysim.errors import PolysimError, describe
+from polysim.io.normals import NormalConfig, estimate_normals, normals_ignore_geometry, orientation_signs, unit_vectors
 from polysim.io._common import RawCloud, RawMesh, atomic_write, fail
 from polysim.io.mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
 from polysim.io.npy import read_npy, read_npz
@@ -143,7 +144,7 @@ def _read(path: Path, reader) -> RawCloud | RawMesh:
     except MemoryError:
         raise fail(path, "not enough memory to read the file") from None
     except Exception as exc:  # the safety net: never a stack trace for a bad file
-        raise fail(path, f"cannot parse the file ({type(exc).__name__}: {exc})") from None
+        raise fail(path, f"cannot parse the file ({describe(exc)})") from None
 
 
 def check_mesh(path: Path | str, mesh: RawMesh) -> None:
@@ -259,10 +260,12 @@ def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals
-    if unit is None or mode == "estimate":
+    ignored = unit is not None and mode in ("auto", "orient") and normals_ignore_geometry(points, unit, config.k)
+    if unit is None or mode == "estimate" or ignored:
         estimated = estimate_normals(points, k=config.k, chunk=config.chunk)
         signs, _ = orientation_signs(points, estimated, config)
-        return estimated * signs[:, None], "estimated"
+        return estimated * signs[:, None], "estimated (the file's normals disagree with its points)" if ignored \
+            else "estimated"
     if mode == "keep":
         return unit, "file"
     signs, confident = orientation_signs(points, unit, config)
