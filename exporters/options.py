@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from polysim.errors import PolysimError, require_number
+
 
 @dataclass(frozen=True)
 class ExportOptions:
@@ -47,3 +49,21 @@ class ExportOptions:
     ucx: bool = False
     hull: bool = True
     overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        require_number(self.density, "density", 0, low_ok=False)
+        if self.mass is not None:
+            require_number(self.mass, "mass", 0, low_ok=False)
+        if not isinstance(self.friction, (tuple, list)) or len(self.friction) != 3:
+            raise PolysimError(f"friction must be 3 numbers (sliding, torsional, rolling), got {self.friction!r}")
+        for value in self.friction:
+            require_number(value, "friction", 0)
+        if self.condim not in (1, 3, 4, 6) or isinstance(self.condim, bool):
+            raise PolysimError(f"condim must be 1, 3, 4 or 6, got {self.condim!r}")
+        require_number(self.margin, "margin", 0)
+        if self.maxhullvert is not None:  # MuJoCo refuses fewer than 4
+            require_number(self.maxhullvert, "maxhullvert", 4, integer=True)
+        require_number(self.drop_height, "drop_height", 0)
+        require_number(self.scale, "scale", 0, low_ok=False)
+        if self.mesh_format not in ("obj", "stl"):
+            raise PolysimError(f"mesh format must be 'obj' or 'stl', got {self.mesh_format!r}")

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, describe
 from polysim.io import polytopes_json
-from polysim.io.mesh import read_gltf_scene, read_obj_objects
+from polysim.io.mesh import read_gltf_scene, read_obj_objects, solid_mesh
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 
@@ -36,27 +36,56 @@ def read_obj_parts(path: Path) -> list[trimesh.Trimesh]:
     parts = []
     for label, raw in read_obj_objects(Path(path)):
         used, inverse = np.unique(raw.faces, return_inverse=True)
-        mesh = trimesh.Trimesh(raw.vertices[used], inverse.reshape(-1, 3), process=True)
+        if not np.all(np.isfinite(raw.vertices[used])):  # before trimesh, which would drop them silently
+            raise PolysimError(f"{path}: object {label!r} has vertices with NaN or infinite coordinates")
+        mesh = solid_mesh(raw.vertices[used], inverse.reshape(-1, 3))
         parts.append(_named(mesh, label))
     if len(parts) == 1:
         return _split_components(parts[0], parts[0].metadata["name"])
     return parts
 
 
-def _collider_nodes(doc: dict) -> list[int]:
-    """Indices of nodes holding collision geometry per KHR_physics_rigid_bodies / OMI_physics_body."""
-    nodes = doc.get("nodes", [])
-    shapes = doc.get("extensions", {}).get("OMI_physics_shape", {}).get("shapes", [])
+def _field(path: Path, obj: dict, key: str, kind: type, where: str):
+    """``obj[key]`` when it is a ``kind`` (an empty one when absent), else a one-line error."""
+    value = obj.get(key, kind())
+    if not isinstance(value, kind):
+        raise PolysimError(f"{path}: glTF {where}{key!r} is a {type(value).__name__}, not a "
+                           f"{'JSON object' if kind is dict else 'list'}")
+    return value
+
+
+def _index(path: Path, value, count: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < count:
+        raise PolysimError(f"{path}: glTF {what} {value!r} is not an index from 0 to {count - 1}")
+    return value
+
+
+def _collider_nodes(doc: dict, path: Path = Path("glTF")) -> list[int]:
+    """Indices of nodes holding collision geometry per KHR_physics_rigid_bodies / OMI_physics_body;
+    malformed metadata (wrong types, indices out of range) is a one-line ``PolysimError``."""
+    if not isinstance(doc, dict):
+        raise PolysimError(f"{path}: glTF JSON is a {type(doc).__name__}, not an object")
+    nodes = _field(path, doc, "nodes", list, "")
+    omi = _field(path, _field(path, doc, "extensions", dict, ""), "OMI_physics_shape", dict, "extensions.")
+    shapes = _field(path, omi, "shapes", list, "OMI_physics_shape.")
     found: list[int] = []
     for i, node in enumerate(nodes):
-        ext = node.get("extensions", {})
-        geometry = ext.get("KHR_physics_rigid_bodies", {}).get("collider", {}).get("geometry", {})
+        if not isinstance(node, dict):
+            raise PolysimError(f"{path}: glTF node {i} is a {type(node).__name__}, not a JSON object")
+        where = f"node {i} "
+        ext = _field(path, node, "extensions", dict, where)
+        body = _field(path, ext, "KHR_physics_rigid_bodies", dict, where)
+        geometry = _field(path, _field(path, body, "collider", dict, where), "geometry", dict, where)
         if "node" in geometry:
-            found.append(int(geometry["node"]))
+            found.append(_index(path, geometry["node"], len(nodes), f"node {i}: collider geometry node"))
             continue
-        shape = ext.get("OMI_physics_body", {}).get("collider", {}).get("shape")
-        if shape is not None and 0 <= shape < len(shapes) and shapes[shape].get("type") == "convex":
-            if "mesh" in node:
+        omi_body = _field(path, ext, "OMI_physics_body", dict, where)
+        shape = _field(path, omi_body, "collider", dict, where).get("shape")
+        if shape is not None:
+            entry = shapes[_index(path, shape, len(shapes), f"node {i}: collider shape")]
+            if not isinstance(entry, dict):
+                raise PolysimError(f"{path}: glTF OMI_physics_shape shape {shape} is not a JSON object")
+            if entry.get("type") == "convex" and "mesh" in node:
                 found.append(i)
     return sorted(set(found))
 
@@ -69,19 +98,31 @@ def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     try:
         doc = read_glb_json(data) if data[:4] == b"glTF" else json.loads(data)
     except Exception as exc:
-        raise PolysimError(f"{path}: cannot read glTF ({exc.__class__.__name__})") from exc
+        raise PolysimError(f"{path}: cannot read glTF: {describe(exc)}") from exc
+    names = [str(doc["nodes"][i].get("name", f"node{i}")) for i in _collider_nodes(doc, path)]  # checked first
     scene = read_gltf_scene(Path(path))
-    names = [doc["nodes"][i].get("name", f"node{i}") for i in _collider_nodes(doc)]
     if not names:
         names = [n for n in scene.graph.nodes_geometry]
     parts = []
     for node in names:
         if node not in scene.graph.nodes_geometry:
             raise PolysimError(f"{path}: collider node {node!r} has no mesh")
-        transform, geom = scene.graph[node]
-        mesh = scene.geometry[geom].copy()
-        mesh.apply_transform(transform)
-        mesh = trimesh.Trimesh(mesh.vertices @ Z_UP_TO_Y_UP, mesh.faces, process=True)
+        try:  # trimesh reads buffers lazily: a lying accessor surfaces only here
+            transform, geom = scene.graph[node]
+            source = scene.geometry[geom]
+            vertices = np.asarray(source.vertices, dtype=np.float64)
+            faces = np.asarray(source.faces, dtype=np.int64).reshape(-1, 3)
+            if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+                raise PolysimError(f"{path}: collider node {node!r}: face index out of range "
+                                   f"({len(vertices)} vertices)")
+            moved = vertices @ np.asarray(transform, dtype=np.float64)[:3, :3].T + np.asarray(transform)[:3, 3]
+            if not np.all(np.isfinite(moved)):
+                raise PolysimError(f"{path}: collider node {node!r} has NaN or infinite coordinates")
+            mesh = solid_mesh(moved @ Z_UP_TO_Y_UP, faces)
+        except PolysimError:
+            raise
+        except Exception as exc:
+            raise PolysimError(f"{path}: cannot read glTF node {node!r}: {describe(exc)}") from exc
         parts.append(_named(mesh, node))
     if not parts:
         raise PolysimError(f"{path}: no meshes in glTF file")
@@ -98,6 +139,30 @@ def read_parts(path) -> list[trimesh.Trimesh]:
         if not files:
             raise PolysimError(f"{path}: folder holds no mesh files ({', '.join(MESH_SUFFIXES)})")
         return [part for f in files for part in read_parts(f)]
+    return _checked(path, _read_file(path))
+
+
+#: Largest coordinate a part may have (the readers' own bound; larger ones overflow hull volumes).
+MAX_COORDINATE = polytopes_json.MAX_COORDINATE
+
+
+def _checked(path: Path, parts: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+    """Every part of ``path`` with finite vertices and at least 4 faces (a solid), else an error
+    naming the file and the part."""
+    for part in parts:
+        label = part.metadata.get("name", "part")
+        vertices = np.asarray(part.vertices)
+        if not np.all(np.isfinite(vertices)):
+            raise PolysimError(f"{path}: part {label!r} has NaN or infinite vertex coordinates")
+        if vertices.size and np.abs(vertices).max() > MAX_COORDINATE:
+            raise PolysimError(f"{path}: part {label!r} has coordinates beyond ±{MAX_COORDINATE:g}")
+        if len(part.faces) < 4:
+            raise PolysimError(f"{path}: part {label!r} has {len(part.faces)} triangle(s); a solid needs at least 4")
+        part.metadata["source"] = str(path)
+    return parts
+
+
+def _read_file(path: Path) -> list[trimesh.Trimesh]:
     suffix = path.suffix.lower()
     if path.name.lower().endswith(polytopes_json.SUFFIX):
         return polytopes_json.read_meshes(path)
@@ -109,7 +174,7 @@ def read_parts(path) -> list[trimesh.Trimesh]:
         try:
             mesh = trimesh.load(str(path), force="mesh", process=True)
         except Exception as exc:
-            raise PolysimError(f"{path}: cannot read mesh ({exc.__class__.__name__})") from exc
+            raise PolysimError(f"{path}: cannot read mesh: {describe(exc)}") from exc
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise PolysimError(f"{path}: no triangles in mesh file")
         return _split_components(mesh, path.stem)

@@ -38,6 +38,9 @@ class DropReport:
         return not self.failures
 
 
+#: Longest drop simulated (steps); beyond it a drop fails with its reason instead of running for days.
+MAX_STEPS = 2_000_000
+
 def orientations(config: CheckConfig) -> list[tuple[str, np.ndarray]]:
     out = []
     rng = np.random.default_rng(config.random_state)
@@ -115,6 +118,10 @@ def drop_test(asset: Asset, orientation: str, rot: np.ndarray, config: CheckConf
     scale = time_scale(diag, config)
     steps = int(np.ceil(config.max_scales * scale / dt))
     window = max(2, int(round(config.rest_scales * scale / dt)))
+    if steps > MAX_STEPS:  # a drop lasts time scales of the object's size: 1e12 m would need 1e10 steps
+        msg = f"a drop of an object {diag:.3g} across needs {steps} steps of {dt:g} s; more than {MAX_STEPS} are not simulated"
+        return DropReport(orientation, np.inf, np.inf, np.inf, np.inf, np.inf, np.inf, False, {},
+                          np.nan, np.nan, (np.nan,) * 3, (np.nan,) * 4, (msg,))
     calm_motion = config.settle_motion * diag
     calm_energy = config.settle_energy * mass * GRAVITY * diag
     frame = np.zeros((steps, 3))

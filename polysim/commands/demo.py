@@ -8,6 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 from polysim.commands.reconstruct import ReconstructOptions, add_arguments, reconstruct_to
+from polysim.errors import printable
 
 DEMO_FILE = "l_bracket_scan.ply"
 
@@ -32,5 +33,5 @@ def demo_input() -> Path:
 def run(args: argparse.Namespace) -> int:
     # the demo folder is ours: rerunning it replaces the previous run
     options = dataclasses.replace(ReconstructOptions.from_args(args), overwrite=True)
-    print(f"demo: writing to {args.output.resolve()}")
+    print(f"demo: writing to {printable(args.output.resolve())}")
     return reconstruct_to(demo_input(), args.output, options, name="l_bracket")  # ends with how to view it

@@ -26,14 +26,17 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from exporters import export, read_parts
+    from polysim.errors import printable
+    from polysim.util.atomic import check_output_folder
 
+    options = export_options(args, hull=not args.no_hull)  # every number checked before anything is read
+    check_output_folder(args.output)  # and the folder, so a long read is not wasted
     parts = read_parts(args.parts)
     name = args.name or args.parts.name.split(".")[0] or "object"
-    written = export(parts, args.output, name, formats=args.formats,
-                     options=export_options(args, hull=not args.no_hull))
-    print(f"{len(parts)} parts from {args.parts}")
+    written = export(parts, args.output, name, formats=args.formats, options=options)
+    print(f"{len(parts)} parts from {printable(args.parts)}")
     for key, path in written.items():
-        print(f"  {key:10s} {path}")
+        print(f"  {key:10s} {printable(path)}")
     if "mjcf_scene" in written:
-        print(f"view it: python -m mujoco.viewer --mjcf {written['mjcf_scene']}")
+        print(f"view it: python -m mujoco.viewer --mjcf {printable(written['mjcf_scene'])}")
     return 0

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from exporters import ExportOptions
 from polysim.commands.asset_options import add_asset_arguments, export_options
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, printable
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
 
@@ -44,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
                    "(default: from config, else ea)")
     p.add_argument("--config", type=Path, help="JSON or TOML file of stage settings")
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
-                   help="wall-clock budget of the polytope search; when it runs out the best result so "
+                   help="wall-clock budget of the reconstruction after reading the input; when it runs out the best result so "
                    "far is used, with a warning (a limited run depends on the machine's speed)")
     p.add_argument("--tolerance", type=float, metavar="FRACTION",
                    help="meshes: how far a part may stray from the mesh's solid, fraction of the diagonal "
@@ -73,7 +73,7 @@ class ReconstructOptions:
         clustering: a clustering method to solve per cluster with (None: the config's scope).
         solver: a name in ``polysim.solvers.SOLVERS`` (None: the config's).
         config: a JSON/TOML file of stage settings (None: defaults).
-        time_limit: wall-clock budget of the polytope search in seconds (None: the config's).
+        time_limit: wall-clock budget of the reconstruction in seconds (None: the config's).
         formats: the export formats (names in ``exporters.FORMATS``), possibly none.
         preview, check: render the preview PNG / run the quick MuJoCo check.
         timings: store stage timings in the JSON (reruns are then no longer byte-identical).
@@ -154,9 +154,11 @@ class Outputs:
 def reconstruct_files(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> Outputs:
     """Run the pipeline on ``input_path`` and write everything into ``outdir``, printing nothing
     but the progress ``options.quiet`` allows."""
-    from polysim.pipeline import reconstruct
+    from polysim.pipeline import check_seed, reconstruct
+    from polysim.util.atomic import check_output_folder, staged_output
     from polysim.util.progress import Progress
 
+    check_seed(options.seed)
     config = build_config(options)
     if not Path(input_path).is_file():
         raise PolysimError(f"{input_path}: no such file")
@@ -179,37 +181,44 @@ def reconstruct_files(input_path: Path, outdir: Path, options: ReconstructOption
         check_package(assets.package)
     if assets.visual is None and Path(input_path).suffix.lower() in MESH_INPUTS:
         assets = dataclasses.replace(assets, visual=Path(input_path))  # a mesh keeps its own look
-    # Refuse before the (long) reconstruction: nothing is computed or written when an output exists.
+    # Refuse before the (long) reconstruction: nothing is computed or written when an output exists
+    # or the folder cannot be written.
     planned = [json_path, *([preview_path] if options.preview else []),
                *planned_files(outdir, title, options.formats, assets)]
-    check_writable(planned, options.overwrite)
+    check_output_folder(outdir)
+    check_writable(planned, options.overwrite, outdir)
     progress = Progress(quiet=options.quiet)
     result = reconstruct(input_path, config, seed=options.seed, progress=progress)
-    written = {}
-    if options.formats:
-        with progress.stage("export"):
-            written = export(result.meshes(), outdir, title, formats=options.formats, options=assets)
-    result.write_json(json_path, timings=options.timings)
-    files = {"json": json_path}
+    # Everything (assets, JSON, preview) is staged and moved in together after the check: an
+    # interrupted or failed run leaves nothing, and --overwrite never mixes two runs' files.
+    stale = [*planned, preview_path] if options.overwrite else []
     fidelity = result.fidelity
-    if options.preview:
-        with progress.stage("preview"):
-            from polysim.evaluation.preview import render_preview
+    with staged_output(outdir, stale) as stage:
+        written = {}
+        if options.formats:
+            with progress.stage("export"):
+                written = export(result.meshes(), stage, title, formats=options.formats,
+                                 options=dataclasses.replace(assets, overwrite=True))
+        result.write_json(stage / json_path.name, timings=options.timings)
+        if options.preview:
+            with progress.stage("preview"):
+                from polysim.evaluation.preview import render_preview
 
-            render_preview(preview_path, result.cloud.points, result.meshes(), distances=fidelity.distances,
-                           tolerance=fidelity.fit_tolerance)
-        files["preview"] = preview_path
-    report = None
-    if options.check:
-        with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
-            from polysim.checks import QUICK, quick_check
+                render_preview(stage / preview_path.name, result.cloud.points, result.meshes(),
+                               distances=fidelity.distances, tolerance=fidelity.fit_tolerance)
+        report = None
+        if options.check:
+            with progress.stage("check"):  # after the preview: importing mujoco fixes its GL backend
+                from polysim.checks import QUICK, quick_check
 
-            # the budget is the limit the exporter was asked to respect; physics in metres, as
-            # simulated; fidelity is the pipeline's, measured in input units on the same target
-            config = dataclasses.replace(QUICK, max_vertices=assets.maxhullvert)
-            report = dataclasses.replace(quick_check(scaled(result.meshes(), assets.scale), config),
-                                         fidelity=result.fidelity, against=result.name)
-    return Outputs(result, report, {**files, **written})
+                # the budget is the limit the exporter was asked to respect; physics in metres, as
+                # simulated; fidelity is the pipeline's, measured in input units on the same target
+                config = dataclasses.replace(QUICK, max_vertices=assets.maxhullvert)
+                report = dataclasses.replace(quick_check(scaled(result.meshes(), assets.scale), config),
+                                             fidelity=result.fidelity, against=result.name)
+        written = {key: outdir / path.relative_to(stage) for key, path in written.items()}
+    files = {"json": json_path, **({"preview": preview_path} if options.preview else {}), **written}
+    return Outputs(result, report, files)
 
 
 def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, name: str | None = None) -> int:
@@ -221,13 +230,13 @@ def reconstruct_to(input_path: Path, outdir: Path, options: ReconstructOptions, 
         print(report.table())
     print(summary(out.result, input_path, report))
     for key, path in out.files.items():
-        print(f"  {'scene' if key == 'mjcf_scene' else key:8s} {path}")
+        print(f"  {'scene' if key == 'mjcf_scene' else key:8s} {printable(path)}")
     if "mjcf_scene" in out.files:
-        print(f"view it: python -m mujoco.viewer --mjcf {out.files['mjcf_scene']}")
+        print(f"view it: python -m mujoco.viewer --mjcf {printable(out.files['mjcf_scene'])}")
     if report is not None and not report.passed:
         problems = report.problems()
-        print(f"polysim: outputs written, but the quality check FAILED ({len(problems)} problem(s); "
-              f"first: {problems[0]}); exit status 3")
+        print(printable(f"polysim: outputs written, but the quality check FAILED ({len(problems)} problem(s); "
+                        f"first: {problems[0]}); exit status 3"))
         return 3
     return 0
 
@@ -275,7 +284,7 @@ def summary(result, input_path, check=None) -> str:
         verdict = "PASS" if check.passed else f"FAIL ({len(failures)} problem(s): {'; '.join(failures[:3])})"
         lines.append(f"  check    {verdict} [fidelity and quick MuJoCo check: {len(check.parts)} part(s), "
                      f"{len(check.drops)} drop(s)]")
-    return "\n".join(lines)
+    return "\n".join(printable(line) for line in lines)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, describe
 from polysim.io._common import RawMesh, check_room, fail, parse_count, parse_floats, parse_ints, triangulate_fans
 
 #: Offset of the probe point along a sample's normal in ``buried_mask`` (fraction of the diagonal).
@@ -52,6 +52,21 @@ def _parse_obj(path: Path) -> tuple[np.ndarray, list[list[int]], list[tuple[str,
             blocks.append((name, len(polygons)))
     points = parse_floats(path, vertices, "OBJ vertices").reshape(-1, 3)
     return points, polygons, blocks
+
+
+def solid_mesh(vertices: np.ndarray, faces: np.ndarray):
+    """``trimesh.Trimesh(vertices, faces, process=True)`` (duplicate vertices merged, degenerate faces
+    dropped) computed in a centred unit frame: trimesh's merge rounds to absolute digits, which
+    overflows int64 near 1e12 and merges a whole part into one vertex at an offset of 1e12."""
+    import trimesh
+
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if len(vertices) == 0:
+        return trimesh.Trimesh(vertices, faces, process=True)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre, scale = 0.5 * lo + 0.5 * hi, float(np.max(0.5 * hi - 0.5 * lo)) or 1.0
+    unit = trimesh.Trimesh((vertices - centre) / scale, faces, process=True)
+    return trimesh.Trimesh(np.asarray(unit.vertices) * scale + centre, np.asarray(unit.faces), process=False)
 
 
 def read_obj(path: Path) -> RawMesh:
@@ -134,7 +149,7 @@ def read_gltf_scene(path: Path):
     try:
         return trimesh.load_scene(str(path))
     except Exception as exc:  # trimesh raises many types on malformed glTF
-        raise fail(path, f"cannot read glTF: {type(exc).__name__}: {exc}") from None
+        raise fail(path, f"cannot read glTF: {describe(exc)}") from None
 
 
 def read_gltf(path: Path) -> RawMesh:
@@ -145,7 +160,7 @@ def read_gltf(path: Path) -> RawMesh:
     try:
         meshes = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
     except Exception as exc:  # trimesh raises many types on malformed glTF
-        raise fail(path, f"cannot read glTF: {type(exc).__name__}: {exc}") from None
+        raise fail(path, f"cannot read glTF: {describe(exc)}") from None
     if not meshes:
         raise fail(path, "the glTF file holds no triangle meshes")
     offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])

@@ -24,14 +24,22 @@ def _checked_header(path: Path, handle: BinaryIO, available: int, what: str) -> 
     """Shape and dtype from an .npy header, refusing object dtypes and sizes beyond ``available``."""
     try:
         version = np.lib.format.read_magic(handle)
+        if version not in ((1, 0), (2, 0), (3, 0)):
+            raise ValueError(f"unknown format version {version}")
+        start = handle.tell()  # the header length, checked before numpy reads (and allocates) it
+        width = 2 if version == (1, 0) else 4
+        declared = int.from_bytes(handle.read(width), "little")
+        if declared > min(available, 1 << 20):
+            raise ValueError(f"the header claims {declared} bytes, more than the file holds")
+        handle.seek(start)
         if version == (1, 0):
             shape, _, dtype = np.lib.format.read_array_header_1_0(handle)
         else:
             shape, _, dtype = np.lib.format.read_array_header_2_0(handle)
     except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, TokenError...
         raise fail(path, f"malformed .npy header in {what}: {type(exc).__name__}: {exc}") from None
-    if dtype.hasobject or dtype.kind not in "biuf":
-        raise fail(path, f"{what} has dtype {dtype}; only numeric arrays are read (no pickles)")
+    if dtype.hasobject or dtype.kind not in "iuf":  # bools are no coordinates, complex ones neither
+        raise fail(path, f"{what} has dtype {dtype}; only integer or real arrays are read (no pickles)")
     count = int(np.prod(shape, dtype=np.int64)) if shape else 1
     check_room(path, count, f"values of {what}", count * dtype.itemsize, available)
     return shape, dtype

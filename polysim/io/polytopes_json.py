@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from polysim.errors import PolysimError
+from polysim.errors import PolysimError, describe
 from polysim.geometry.polytope import Polytope
+from polysim.io.mesh import solid_mesh
 from polysim.util.atomic import atomic_write
 
 SCHEMA = 1
@@ -54,9 +55,29 @@ def write(path: str | os.PathLike, text: str) -> Path:
     return atomic_write(Path(path), text)
 
 
+#: Largest coordinate a part may have: hull volumes and inertias of larger ones overflow float64.
+MAX_COORDINATE = 1e100
+
+
+def _table(path, value, width: int, what: str, integer: bool = False) -> np.ndarray:
+    """A JSON list of rows as an (n, width) array of finite numbers, or a one-line error."""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError):  # ragged rows
+        arr = np.asarray([], dtype=object)
+    if arr.dtype.kind not in ("iu" if integer else "iuf") or arr.ndim != 2 or arr.shape[1] != width or len(arr) == 0:
+        raise PolysimError(f"{path}: {what} must be a list of [{', '.join(['…'] * width)}] rows of "
+                           f"{'integers' if integer else 'numbers'}")
+    arr = arr.astype(np.int64 if integer else np.float64)
+    if not integer and not (np.all(np.isfinite(arr)) and np.abs(arr).max() <= MAX_COORDINATE):
+        raise PolysimError(f"{path}: {what} has NaN, infinite or values beyond ±{MAX_COORDINATE:g}")
+    return arr
+
+
 def read_meshes(path: str | os.PathLike) -> list[trimesh.Trimesh]:
     """The parts of a polytopes file as meshes named ``polytopeNN``: ``vertices``/``faces`` when
-    present, else the solid rebuilt from ``planes``."""
+    present, else the solid rebuilt from ``planes``. Every malformed entry (not an object, ragged or
+    non-numeric rows, face indices out of range, planes bounding nothing) is a one-line error."""
     try:
         doc = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:
@@ -65,13 +86,26 @@ def read_meshes(path: str | os.PathLike) -> list[trimesh.Trimesh]:
         raise PolysimError(f"{path}: expected a polytopes file with schema {SCHEMA} and a 'polytopes' list")
     parts = []
     for i, item in enumerate(doc["polytopes"]):
+        where = f"polytope {i}"
+        if not isinstance(item, dict):
+            raise PolysimError(f"{path}: {where} is a {type(item).__name__}, not a JSON object")
         if item.get("vertices") and item.get("faces"):
-            mesh = trimesh.Trimesh(np.asarray(item["vertices"], float), np.asarray(item["faces"], int),
-                                   process=True)
+            verts = _table(path, item["vertices"], 3, f"{where} vertices")
+            faces = _table(path, item["faces"], 3, f"{where} faces", integer=True)
+            if faces.min() < 0 or faces.max() >= len(verts):
+                bad = faces.min() if faces.min() < 0 else faces.max()
+                raise PolysimError(f"{path}: {where}: face index {bad} out of range (0 to {len(verts) - 1})")
+            mesh = solid_mesh(verts, faces)  # merged in a unit frame: exact at any offset
         elif item.get("planes"):
-            mesh = Polytope(np.asarray(item["planes"], dtype=np.float64)).mesh()
+            planes = _table(path, item["planes"], 4, f"{where} planes")
+            try:
+                mesh = Polytope(planes).mesh()
+            except PolysimError as exc:
+                raise PolysimError(f"{path}: {where}: {exc}") from exc
+            except (ValueError, ArithmeticError, IndexError) as exc:
+                raise PolysimError(f"{path}: {where}: its planes bound no polytope ({describe(exc)})") from exc
         else:
-            raise PolysimError(f"{path}: polytope {i} has neither vertices/faces nor planes")
+            raise PolysimError(f"{path}: {where} has neither vertices/faces nor planes")
         mesh.metadata["name"] = f"polytope{i:02d}"
         parts.append(mesh)
     if not parts:

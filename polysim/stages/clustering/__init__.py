@@ -13,6 +13,7 @@ from polysim.stages.clustering.parts import parts_clustering
 from polysim.stages.clustering.wcseg import wcseg_clustering
 from polysim.stages.structure import StructuredCloud
 from polysim.stages.volume import VolumeConfig
+from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
 
 __all__ = ["LAPLACIANS", "METHODS", "ClusterConfig", "Clusters", "canonical_labels", "cluster", "plane_sets"]
@@ -21,7 +22,8 @@ __all__ = ["LAPLACIANS", "METHODS", "ClusterConfig", "Clusters", "canonical_labe
 def cluster(structured: StructuredCloud, planes: np.ndarray, config: ClusterConfig = ClusterConfig(),
             random_state: int | np.random.Generator | None = 0,
             progress: Progress | None = None, *, volume: VolumeConfig = VolumeConfig(),
-            margin: float = MARGIN, max_object_planes: int = MAX_OBJECT_PLANES) -> Clusters:
+            margin: float = MARGIN, max_object_planes: int = MAX_OBJECT_PLANES,
+            deadline: Deadline | None = None) -> Clusters:
     """Partition O_s into weakly convex clusters with parts, LoS or WCSEG (``config.method``).
 
     Args:
@@ -34,6 +36,8 @@ def cluster(structured: StructuredCloud, planes: np.ndarray, config: ClusterConf
             .solve / .assign (parts) timings.
         volume, margin, max_object_planes: the pipeline's (``Config``); only ``parts`` uses them,
             to build the solver problems the pipeline would.
+        deadline: the run's time budget: once it is spent the visibility of LoS and WCSEG stops
+            (pairs not reached count as not visible) and ``parts`` stops its exact solve early.
 
     Returns:
         Clusters with a label for every structured point and each cluster's plane set.
@@ -56,12 +60,12 @@ def cluster(structured: StructuredCloud, planes: np.ndarray, config: ClusterConf
         raise PolysimError("clustering: structured points must be finite and epsilon positive")
     rng = np.random.default_rng(random_state)
     if config.method == "los":
-        labels = los_clustering(structured, planes, config, rng, progress).labels
+        labels = los_clustering(structured, planes, config, rng, progress, deadline).labels
     elif config.method == "wcseg":
-        labels = wcseg_clustering(structured, planes, config, rng, progress).labels
+        labels = wcseg_clustering(structured, planes, config, rng, progress, deadline).labels
     else:
         labels = parts_clustering(structured, planes, config, rng, progress, volume, margin,
-                                  max_object_planes).labels
+                                  max_object_planes, deadline).labels
     labels = canonical_labels(labels)
     count = int(labels.max()) + 1
     return Clusters(labels, plane_sets(structured, labels, count), config.method)
