@@ -71,9 +71,11 @@ def test_export_warns_about_implausible_sizes_on_stderr(tmp_path, capsys):
 @pytest.mark.slow
 def test_the_mm_scan_warns_and_passes_the_check_with_units_mm(data_dir, tmp_path, capsys):
     scan = data_dir / "two_intersecting_boxes.ply"
-    assert main(["reconstruct", str(scan), "-o", str(tmp_path / "raw"), "--quiet", "--no-preview"]) == 0
-    out = capsys.readouterr()
-    assert "--units mm" in out.err and "check    FAIL" in out.out
+    main(["reconstruct", str(scan), "-o", str(tmp_path / "raw"), "--quiet", "--no-preview"])
+    out = capsys.readouterr()  # the drops are judged on the object's own time scale, so metres may pass
+    assert "--units mm" in out.err and "116.6 m across" in out.err
+    raw = mujoco.MjModel.from_xml_path(str(tmp_path / "raw" / "two_intersecting_boxes.xml"))
+    assert raw.body_mass.sum() > 1e7  # what a user without --units gets: a 184 000 t object
     assert main(["reconstruct", str(scan), "-o", str(tmp_path / "mm"), "--quiet", "--no-preview",
                  "--units", "mm"]) == 0
     out = capsys.readouterr()
