@@ -35,6 +35,7 @@ from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.planes import extract_planes
 from polysim.stages.structure import structure
+from polysim.geometry.frames import planes_from_unit_frame, unit_frame
 from polysim.util.deadline import Deadline
 from polysim.stages.volume import TargetVolume
 from polysim.util.progress import Progress
@@ -257,11 +258,11 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         out_cloud = given
     else:
         out_cloud = dataclasses.replace(cloud, points=cloud.points * scale + centre,
-                                        plane_equations=_planes_back(cloud.plane_equations, centre, scale),
+                                        plane_equations=planes_from_unit_frame(cloud.plane_equations, centre, scale),
                                         meta=given.meta)
     return Reconstruction(
         polytopes=[_part_back(p, centre, scale) for p in parts],
-        planes=dataclasses.replace(planes, equations=_planes_back(planes.equations, centre, scale)),
+        planes=dataclasses.replace(planes, equations=planes_from_unit_frame(planes.equations, centre, scale)),
         clusters=clusters,
         structured=dataclasses.replace(structured, points=structured.points * scale + centre,
                                        epsilon=float(structured.epsilon) * scale),
@@ -271,31 +272,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     )
 
 
-def unit_frame(cloud: PointCloud) -> tuple[PointCloud, np.ndarray, float]:
-    """The cloud moved and scaled so that its bounding box is centred on the origin with a unit
-    diagonal (normals unchanged), and the ``centre`` and ``scale`` that map it back:
-    ``x = x_unit * scale + centre``. Computed in halves, so no coordinate overflows."""
-    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
-    centre, half = 0.5 * lo + 0.5 * hi, 0.5 * hi - 0.5 * lo
-    top = float(np.max(half))
-    scale = 2.0 * top * float(np.linalg.norm(half / top)) if top > 0 else 1.0
-    equations = cloud.plane_equations
-    if equations is not None:  # n·x = d  ->  n·x_unit = (d - n·centre) / scale
-        equations = np.column_stack([equations[:, :3], (equations[:, 3] - equations[:, :3] @ centre) / scale])
-    meta = dict(cloud.meta)
-    if meta.get("mesh_vertices") is not None:  # a sampled mesh's own solid, judged by fidelity
-        meta["mesh_vertices"] = (np.asarray(meta["mesh_vertices"], dtype=np.float64) - centre) / scale
-    unit = PointCloud((cloud.points - centre) / scale, cloud.normals, cloud.plane_labels, equations, cloud.name, meta)
-    return unit, centre, scale
-
-
-def _planes_back(equations: np.ndarray | None, centre: np.ndarray, scale: float) -> np.ndarray | None:
-    if equations is None or len(equations) == 0:
-        return equations
-    return np.column_stack([equations[:, :3], equations[:, 3] * scale + equations[:, :3] @ centre])
-
-
 def _part_back(part: Part, centre: np.ndarray, scale: float) -> Part:
     """A part found in the unit frame, in the input's units and frame."""
-    return dataclasses.replace(part, planes=_planes_back(part.planes, centre, scale),
+    return dataclasses.replace(part, planes=planes_from_unit_frame(part.planes, centre, scale),
                                vertices=part.vertices * scale + centre)

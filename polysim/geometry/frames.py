@@ -1,4 +1,5 @@
-"""Plane frames: in-plane axes of a plane, the planes of a box, points moved onto their planes."""
+"""Plane frames: in-plane axes of a plane, the planes of a box, points moved onto their planes, and
+the centred unit-diagonal frame the stages work in."""
 
 from __future__ import annotations
 
@@ -48,3 +49,28 @@ def projected_inliers(cloud: PointCloud, planes) -> tuple[np.ndarray, np.ndarray
     eqs = np.asarray(planes.equations, dtype=np.float64)[labels[on]]
     pts = cloud.points[on]
     return pts - (np.einsum("ij,ij->i", pts, eqs[:, :3]) - eqs[:, 3])[:, None] * eqs[:, :3], eqs[:, :3]
+
+
+def unit_frame(cloud: PointCloud) -> tuple[PointCloud, np.ndarray, float]:
+    """The cloud moved and scaled so that its bounding box is centred on the origin with a unit
+    diagonal (normals unchanged), and the ``centre`` and ``scale`` that map it back:
+    ``x = x_unit * scale + centre``. Computed in halves, so no coordinate overflows."""
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    centre, half = 0.5 * lo + 0.5 * hi, 0.5 * hi - 0.5 * lo
+    top = float(np.max(half))
+    scale = 2.0 * top * float(np.linalg.norm(half / top)) if top > 0 else 1.0
+    equations = cloud.plane_equations
+    if equations is not None:  # n·x = d  ->  n·x_unit = (d - n·centre) / scale
+        equations = np.column_stack([equations[:, :3], (equations[:, 3] - equations[:, :3] @ centre) / scale])
+    meta = dict(cloud.meta)
+    if meta.get("mesh_vertices") is not None:  # a sampled mesh's own solid, judged by fidelity
+        meta["mesh_vertices"] = (np.asarray(meta["mesh_vertices"], dtype=np.float64) - centre) / scale
+    unit = PointCloud((cloud.points - centre) / scale, cloud.normals, cloud.plane_labels, equations, cloud.name, meta)
+    return unit, centre, scale
+
+
+def planes_from_unit_frame(equations: np.ndarray | None, centre: np.ndarray, scale: float) -> np.ndarray | None:
+    """Plane rows ``nx ny nz d`` found in :func:`unit_frame`'s frame, in the input's frame."""
+    if equations is None or len(equations) == 0:
+        return equations
+    return np.column_stack([equations[:, :3], equations[:, 3] * scale + equations[:, :3] @ centre])
