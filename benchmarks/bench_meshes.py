@@ -5,7 +5,11 @@ the parent scores both against the same reference: the mesh's winding-number sol
 than polysim uses (``polysim.metrics.mesh_volume_iou``: exact booleans for one watertight body) and
 the symmetric surface distance to the solid's boundary (``mesh_surface_distance``).
 
-    python benchmarks/bench_meshes.py [--quick] [--tolerance 0.02 ...] [--timeout 120] [--out DIR]
+    python benchmarks/bench_meshes.py [--quick] [--tolerance 0.02 ...] [--threshold 0.05 ...] [--timeout 600]
+
+Per mesh, every polysim tolerance and every CoACD threshold run back to back, so both see the same
+machine load (recorded per row as the 1-minute load average); ``--tolerance``/``--threshold`` with
+several values give the parts-fidelity curve of each tool.
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ else:
     import trimesh
     from benchmarks.peers import run_coacd
     mesh = trimesh.load(path, force="mesh", process=False)
-    hulls = [np.asarray(m.vertices) for m in run_coacd(mesh)]
+    hulls = [np.asarray(m.vertices) for m in run_coacd(mesh, threshold=tol)]
     info = {}
 seconds = time.perf_counter() - t
 np.savez(out, *hulls)
@@ -105,16 +109,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the first 6 meshes only")
     ap.add_argument("--tolerance", type=float, nargs="+", default=[None],
                     help="polysim tolerances to run (default: polysim's default)")
-    ap.add_argument("--no-coacd", action="store_true")
+    ap.add_argument("--threshold", type=float, nargs="*", default=[0.05],
+                    help="CoACD concavity thresholds to run (default: CoACD's default 0.05; none: skip CoACD)")
+    ap.add_argument("--no-polysim", action="store_true", help="CoACD only")
     ap.add_argument("--only", nargs="*", help="mesh file names to run (stems)")
-    ap.add_argument("--timeout", type=float, default=180.0)
+    ap.add_argument("--timeout", type=float, default=600.0)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/meshes"))
     args = ap.parse_args(argv)
     from polysim.io.mesh_solid import SolidConfig, load_mesh_solid
     from polysim.stages.mesh_decompose import DecomposeConfig
 
     args.out.mkdir(parents=True, exist_ok=True)
-    tolerances = [DecomposeConfig().tolerance if t is None else t for t in args.tolerance]
+    tolerances = [] if args.no_polysim else [DecomposeConfig().tolerance if t is None else t for t in args.tolerance]
     rows = []
     for path in corpus(args.quick):
         if args.only and path.stem not in args.only:
@@ -124,20 +130,21 @@ def main(argv: list[str] | None = None) -> int:
                   "watertight": bool(reference.info["watertight"]), "faces": reference.info["faces_read"]}
         for tol in tolerances:
             result[f"polysim@{tol:g}"] = score(run_tool("polysim", path, args.out, tol, args.timeout), reference)
-        if not args.no_coacd:
-            result["coacd"] = score(run_tool("coacd", path, args.out, 0.05, args.timeout), reference)
+        for thr in args.threshold:
+            result[f"coacd@{thr:g}"] = score(run_tool("coacd", path, args.out, thr, args.timeout), reference)
+        result["load"] = os.getloadavg()[0]
         rows.append(result)
         print(json.dumps({k: ({kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in v.items() if kk != "info"}
                               if isinstance(v, dict) else v) for k, v in result.items()}), flush=True)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     (args.out / f"bench_meshes_{stamp}.json").write_text(json.dumps(rows, indent=1, default=float) + "\n")
-    print(table(rows, tolerances, not args.no_coacd))
+    print(table(rows, tolerances, args.threshold))
     return 0
 
 
-def table(rows: list[dict], tolerances: list[float], coacd: bool) -> str:
-    """A markdown table: per mesh, each polysim tolerance and CoACD."""
-    tools = [f"polysim@{t:g}" for t in tolerances] + (["coacd"] if coacd else [])
+def table(rows: list[dict], tolerances: list[float], thresholds: list[float]) -> str:
+    """A markdown table: per mesh, each polysim tolerance and CoACD threshold."""
+    tools = [f"polysim@{t:g}" for t in tolerances] + [f"coacd@{t:g}" for t in thresholds]
     head = "| mesh | wt | tool | parts | max verts | IoU | surf dist | time s | RSS MB |\n|---|---|---|---|---|---|---|---|---|"
     lines = [head]
     for r in rows:

@@ -2,7 +2,9 @@
 
 load → downsample → planes → structure → clustering → volume → solver → filter. Each stage is the
 plain function of its module (``polysim.stages``, ``polysim.solvers``); this module only wires them,
-times them and packages the result.
+times them and packages the result. Mesh files (but closed flat-faced ones, whose faces the plane
+pipeline recovers exactly) go load → mesh solid → decompose instead: the mesh already says what is
+inside, so the parts are fitted to its winding-number solid within ``config.mesh``'s tolerance.
 """
 
 from __future__ import annotations
@@ -26,18 +28,19 @@ from polysim.geometry.frames import projected_inliers
 from polysim.geometry.vertices import checked_polytope
 from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
-from polysim.io.mesh_solid import is_mesh_file
+from polysim.io.mesh_solid import is_mesh_file, load_mesh_solid
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
 from polysim.solvers.exact import merge_problems
 from polysim.solvers.problem import PolytopeCandidate, build_problems, object_target
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
-from polysim.stages.planes import extract_planes
+from polysim.stages.mesh_decompose import decompose, inside_fraction
+from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
 from polysim.geometry.frames import planes_from_unit_frame, unit_frame
 from polysim.util.deadline import Deadline
-from polysim.stages.volume import TargetVolume
+from polysim.stages.volume import TargetVolume, solid_target
 from polysim.util.progress import Progress
 
 #: The part of the remaining time limit the clustering stage may use; the polytope search gets the rest.
@@ -183,9 +186,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     config = Config() if config is None else config
     progress = Progress(quiet=True) if progress is None else progress
     if isinstance(cloud_or_path, (str, os.PathLike)) and is_mesh_file(cloud_or_path):
-        from polysim.mesh_reconstruct import reconstruct_mesh
-
-        fields = reconstruct_mesh(cloud_or_path, config, progress)
+        fields = _reconstruct_mesh(cloud_or_path, config, progress)
         if fields is not None:
             parts = [Part(*p) for p in fields.pop("parts")]
             return Reconstruction(polytopes=parts, config=config, **fields)
@@ -269,6 +270,39 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
         info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
+    )
+
+
+def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progress) -> dict | None:
+    """The fields of the :class:`polysim.pipeline.Reconstruction` of a mesh file (``config``: its
+    Config; ``parts``: (planes, vertices, faces, score, cluster) per part), or None for a closed
+    flat-faced mesh: the plane pipeline recovers those exactly from their samples (its fitted
+    planes are the faces), so the caller samples it into a cloud instead."""
+
+    settings = config.mesh
+    with progress.stage("load"):
+        solid = load_mesh_solid(path)
+    if solid.info["planar"] and solid.info["watertight"]:
+        return None
+    with progress.stage("decompose"):
+        result = decompose(solid, settings)
+    if not result.hulls:
+        raise PolysimError(f"{path}: no convex part fits the mesh")
+    parts = [(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(result.hulls)]
+    cloud = PointCloud(solid.surface, solid.surface_normals, name=solid.name,
+                       meta={"source": "mesh", "mesh_vertices": solid.vertices, "mesh_faces": solid.faces})
+    target = solid_target(solid.inside, solid.origin, solid.spacing)
+    with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid
+        fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], cloud,
+                           target=(target, 0.0))
+    planes = Planes(np.asarray(solid.planes), np.full(len(solid.surface), -1, dtype=np.int64))
+    clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
+    scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}
+    return dict(
+        parts=parts, planes=planes, clusters=clusters, structured=None, timings=dict(progress.timings),
+        cloud=cloud, name=solid.name, units="input", diagonal=float(solid.diagonal),
+        info={"time_limit_reached": False, "downsample": {"downsampled": False}, "mesh": {**scalars, **result.info}},
+        volume=target, fidelity=fidelity,
     )
 
 

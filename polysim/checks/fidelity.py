@@ -247,13 +247,15 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
     to_parts = distance_to_union(meshes, points) / diag
     samples = boundary_samples(meshes, *_concatenated(meshes), int(thresholds.surface_samples), diag)
     to_input = cKDTree(points).query(samples)[0] / diag
+    solid = mesh_solid(cloud)
+    if solid is not None:  # a mesh's solid is not empty space: the union's faces inside it (cracks between parts) are not judged
+        to_input[inside(*solid, samples)] = 0.0
     coverage = float(np.mean(to_parts <= fit))
 
     nodes = volume.nodes
     in_union = union_inside(meshes, nodes)
     volume_iou = _iou(in_union, volume.values.ravel() < 0)
     mesh_iou = None
-    solid = mesh_solid(cloud)
     if solid is not None:
         in_mesh = inside(*solid, nodes)
         box = np.prod(np.ptp(solid[0], axis=0).clip(1e-12 * diag))

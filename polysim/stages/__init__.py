@@ -8,5 +8,5 @@
 5. ``filter``     — the candidates kept as parts (§3.6).
 
 Mesh files take their own path: ``mesh_decompose`` splits the mesh's winding-number solid
-(``polysim.io.mesh_solid``) into convex parts within a tolerance (``polysim.mesh_reconstruct``).
+(``polysim.io.mesh_solid``) into convex parts within a tolerance (``polysim.pipeline`` wires it).
 """

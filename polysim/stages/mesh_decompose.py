@@ -403,6 +403,21 @@ class _Decomposer:
         return [alive[k] for k in sorted(alive)]
 
 
+def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
+    """Fraction of the grid cells inside ``hull`` that are inside the solid (1 when none are)."""
+    lo = np.clip(np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing).astype(int), 0, None)
+    hi = np.minimum(np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing).astype(int),
+                    np.array(solid.inside.shape) - 1)
+    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
+    inside = np.zeros(len(idx), dtype=bool)
+    for start in range(0, len(idx), 65536):  # blocks bound memory
+        cen = solid.cell_centres(idx[start:start + 65536])
+        inside[start:start + 65536] = (cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0
+    if not inside.any():
+        return 1.0
+    return float(solid.inside[tuple(idx[inside].T)].mean())
+
+
 def decompose(solid: MeshSolid, config: DecomposeConfig | None = None) -> Decomposition:
     """Convex parts of ``solid`` within ``config.tolerance`` and its budgets (see the module)."""
     return _Decomposer(solid, DecomposeConfig() if config is None else config).run()

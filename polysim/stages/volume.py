@@ -112,6 +112,17 @@ class VolumeConfig:
                                f"{self.thin_below}, {self.thin_cells}, {self.max_nodes}")
 
 
+def solid_target(inside: np.ndarray, origin: np.ndarray, spacing: float) -> TargetVolume:
+    """The target volume of a voxelised solid (``inside``: bool grid of cell centres, ``origin``
+    the centre of cell (0, 0, 0)): the signed distance between cell centres of the two sides,
+    negative inside. A mesh's own solid needs no rebuilding from samples of its surface."""
+    from scipy import ndimage
+
+    out = ndimage.distance_transform_edt(~inside, sampling=spacing)
+    depth = ndimage.distance_transform_edt(inside, sampling=spacing)
+    return TargetVolume(np.asarray(origin, dtype=np.float64), float(spacing), np.where(inside, -depth, out))
+
+
 def grid_nodes(origin: np.ndarray, spacing: float, shape: tuple[int, ...]) -> np.ndarray:
     """(prod(shape), 3) node coordinates of a regular grid, C order."""
     axes = [origin[i] + spacing * np.arange(shape[i]) for i in range(3)]
