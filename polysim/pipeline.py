@@ -294,7 +294,7 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
     target = solid_target(solid.inside, solid.origin, solid.spacing)
     with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid
         fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], cloud,
-                           target=(target, 0.0))
+                           target=(target, 0.0), mesh_inside=solid.inside)
     planes = Planes(np.asarray(solid.planes), np.full(len(solid.surface), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
     scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}

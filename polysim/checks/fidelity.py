@@ -154,7 +154,7 @@ def distance_to_union(parts: Sequence[trimesh.Trimesh], points: np.ndarray) -> n
         sq, _, _ = igl.point_mesh_squared_distance(points, np.asarray(part.vertices, np.float64),
                                                    np.asarray(part.faces, np.int64))
         dist = np.sqrt(np.maximum(sq, 0.0))
-        within = inside(part.vertices, part.faces, points)
+        within = part_inside(part, points)
         outside = np.where(within, outside, np.minimum(outside, dist))
         depth = np.where(within, np.maximum(depth, dist), depth)
         covered |= within
@@ -169,6 +169,20 @@ def inside(vertices: np.ndarray, faces: np.ndarray, queries: np.ndarray) -> np.n
     return np.abs(w) > WINDING_INSIDE
 
 
+def part_inside(part: trimesh.Trimesh, queries: np.ndarray) -> np.ndarray:
+    """(n,) bool: inside one part; a closed convex part by its face planes (the same answer as its
+    winding number, without the per-query sum over faces), any other by :func:`inside`."""
+    if not (part.is_watertight and part.is_convex):
+        return inside(part.vertices, part.faces, queries)
+    normal = np.asarray(part.face_normals, np.float64)
+    offset = np.einsum("ij,ij->i", normal, np.asarray(part.triangles_center, np.float64))
+    out = np.empty(len(queries), dtype=bool)
+    for start in range(0, len(queries), 65536):  # blocks bound memory
+        block = np.asarray(queries[start:start + 65536], np.float64)
+        out[start:start + 65536] = (block @ normal.T - offset).max(axis=1) <= 0.0
+    return out
+
+
 def union_inside(parts: Sequence[trimesh.Trimesh], queries: np.ndarray) -> np.ndarray:
     """(n,) bool: inside at least one part (winding numbers, so a part need not be convex)."""
     hit = np.zeros(len(queries), dtype=bool)
@@ -176,7 +190,7 @@ def union_inside(parts: Sequence[trimesh.Trimesh], queries: np.ndarray) -> np.nd
         lo, hi = part.bounds
         box = np.all((queries >= lo) & (queries <= hi), axis=1)
         if box.any():
-            hit[box] |= inside(part.vertices, part.faces, queries[box])
+            hit[box] |= part_inside(part, queries[box])
     return hit
 
 
@@ -230,10 +244,11 @@ def mesh_solid(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray] | None:
 
 def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
             thresholds: FidelityThresholds = FidelityThresholds(),
-            target: tuple[TargetVolume, float] | None = None) -> Fidelity:
+            target: tuple[TargetVolume, float] | None = None, mesh_inside: np.ndarray | None = None) -> Fidelity:
     """Every fidelity measure of ``parts`` against ``cloud`` (its points, oriented normals and, for a
     mesh input, its mesh) and the thresholds they miss. ``target``: the input's target volume and
-    fit band ε (input units) when already known (else from :func:`target_volume`)."""
+    fit band ε (input units) when already known (else from :func:`target_volume`); ``mesh_inside``:
+    the mesh's solid at the target's nodes (bool, ``values``' shape) when already known."""
     meshes = [p.mesh() if isinstance(p, Polytope) else p for p in parts]
     if not meshes:
         raise PolysimError(f"{cloud.name}: no parts to measure")
@@ -248,7 +263,7 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
     samples = boundary_samples(meshes, *_concatenated(meshes), int(thresholds.surface_samples), diag)
     to_input = cKDTree(points).query(samples)[0] / diag
     solid = mesh_solid(cloud)
-    if solid is not None:  # a mesh's solid is not empty space: the union's faces inside it (cracks between parts) are not judged
+    if solid is not None:  # a mesh's solid is not empty space (the union's cracks inside it are not judged)
         to_input[inside(*solid, samples)] = 0.0
     coverage = float(np.mean(to_parts <= fit))
 
@@ -257,7 +272,7 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
     volume_iou = _iou(in_union, volume.values.ravel() < 0)
     mesh_iou = None
     if solid is not None:
-        in_mesh = inside(*solid, nodes)
+        in_mesh = inside(*solid, nodes) if mesh_inside is None else np.asarray(mesh_inside, dtype=bool).ravel()
         box = np.prod(np.ptp(solid[0], axis=0).clip(1e-12 * diag))
         if in_mesh.sum() * volume.spacing**3 >= thresholds.min_solid_fraction * box:
             mesh_iou = _iou(in_union, in_mesh)

@@ -89,7 +89,7 @@ class _Piece:
     outward: np.ndarray  # (n, 3) their normals away from the solid
     boundary: np.ndarray  # (n,) bool, on the solid's boundary (not an internal face)
     section: np.ndarray  # (s, 3) points on its cut faces
-    cells: np.ndarray  # (c,) flat indices of the solid's inside cells in this piece
+    cells: np.ndarray  # (c, 3) centres of the solid's inside cells in this piece
     hull: Hull | None = None
 
 
@@ -128,7 +128,7 @@ def fit_hull(points: np.ndarray, max_vertices: int, stop: float,
             h = ConvexHull(cand[chosen])
         planes = h.equations.copy()
         planes[:, 3] *= -1.0
-        if previous is not None and len(merge_planes(planes, diag)) > min(max_faces, MAX_HULL_FACES):
+        if previous is not None and _polygons_exceed(planes, diag, min(max_faces, MAX_HULL_FACES)):
             chosen = previous  # the face budget binds: back to the last hull within it, then one at a time
             if single:
                 break
@@ -149,6 +149,18 @@ def fit_hull(points: np.ndarray, max_vertices: int, stop: float,
     h = ConvexHull(cand[chosen])
     cost = max(float((cand @ h.equations[:, :3].T + h.equations[:, 3]).max()), 0.0)
     return cand[sorted(chosen)], cost
+
+
+def _polygons_exceed(planes: np.ndarray, diag: float, limit: int) -> bool:
+    """True when the facet planes form more than ``limit`` polygons (``merge_planes``' count). The
+    triangles, then the planes' distinct cells of a quarter of its tolerance (at least as many as
+    it merges them into), are cheaper upper bounds tried first."""
+    if len(planes) <= limit:
+        return False
+    key = np.hstack([planes[:, :3], planes[:, 3:] / max(diag, 1e-300)])
+    if len(np.unique(np.floor(key / 2.5e-7).astype(np.int64), axis=0)) <= limit:
+        return False
+    return len(merge_planes(planes, diag)) > limit
 
 
 def _hull_mesh(vertices: np.ndarray, diag: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -191,9 +203,8 @@ class _Decomposer:
         coarse[::2, ::2, ::2] = True
         dist = solid.outside_distance.reshape(-1)
         far = np.flatnonzero((dist > solid.spacing + 0.25 * self.tol) & coarse.reshape(-1))
-        far = far[np.argsort(-dist[far], kind="stable")]
-        self.far_centres = self.centres(far)
-        self.far_distance = dist[far].astype(np.float64)
+        self.far = np.zeros(solid.inside.shape, dtype=np.float32)  # distance to the solid at those cells, else 0
+        self.far.reshape(-1)[far] = dist[far]
 
     def centres(self, flat: np.ndarray) -> np.ndarray:
         return self.solid.cell_centres(np.column_stack(np.unravel_index(flat, tuple(self.shape))))
@@ -206,24 +217,35 @@ class _Decomposer:
         if pts is None:
             pts = np.vstack([piece.surface, piece.section]) if len(piece.section) else piece.surface
         if len(pts) < 4:
-            pts = np.vstack([pts, self.centres(piece.cells)])
+            pts = np.vstack([pts, piece.cells])
         chosen, cost = fit_hull(pts, self.config.max_hull_vertices, 0.1 * self.tol, self.config.max_hull_faces)
         verts, faces, planes, volume = _hull_mesh(chosen, s.diagonal)
+        error, worst = self.error(piece, planes, verts.min(axis=0), verts.max(axis=0), stride)
+        return Hull(verts, faces, planes, error, cost, volume, worst)
+
+    def error(self, piece: _Piece, planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              stride: int = 1) -> tuple[float, np.ndarray | None]:
+        """(error, where) of a hull (``planes``, bounding box ``lo``-``hi``) against the piece: the
+        worst of how far it reaches outside the solid, how far the piece's surface points (every
+        ``stride``-th) lie outside it and how deep its true-boundary points lie inside it."""
+        s = self.solid
         # over-reach: cells outside the solid but inside the hull, by their distance to the solid;
         # the far cells are sorted farthest first, so the first chunk with a hit holds the maximum
-        lo, hi = verts.min(axis=0), verts.max(axis=0)
-        if self.planar:  # exact: a polyhedral piece's hull covers empty space only where its boundary dips
-            cand = np.zeros(0, dtype=np.int64)
-        else:
-            cand = np.flatnonzero(np.all((self.far_centres >= lo) & (self.far_centres <= hi), axis=1))
         over, worst = 0.0, None
-        for start in range(0, len(cand), 4096):
-            rows = cand[start:start + 4096]
-            hit = (self.far_centres[rows] @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
-            if hit.any():
-                over = float(self.far_distance[rows[np.argmax(hit)]] - s.spacing)
-                worst = self.far_centres[rows[np.argmax(hit)]]
-                break
+        if not self.planar:  # exact: a polyhedral piece's hull covers empty space only where its boundary dips
+            first = np.clip(np.ceil((lo - s.origin) / s.spacing), 0, self.shape).astype(np.int64)
+            last = np.clip(np.floor((hi - s.origin) / s.spacing) + 1, 0, self.shape).astype(np.int64)
+            box = self.far[first[0]:last[0], first[1]:last[1], first[2]:last[2]]
+            index = np.argwhere(box > 0.0)
+            dist = box[tuple(index.T)]
+            order = np.argsort(-dist, kind="stable")
+            index, dist = index[order] + first, dist[order]
+            for start in range(0, len(index), 4096):
+                cen = s.cell_centres(index[start:start + 4096])
+                hit = (cen @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
+                if hit.any():
+                    over, worst = float(dist[start + np.argmax(hit)]) - s.spacing, cen[np.argmax(hit)]
+                    break
         # under-reach: the piece's surface points outside the hull
         worst = None if over == 0.0 else worst
         under = depth = 0.0
@@ -236,7 +258,7 @@ class _Decomposer:
             inner = np.where(boundary, -miss, 0.0)
             if inner.max() > max(over, under):
                 depth, worst = float(inner.max()), surface[int(np.argmax(inner))]
-        return Hull(verts, faces, planes, max(over, under, depth), cost, volume, worst)
+        return max(over, under, depth), worst
 
     def _surface_side(self, surface: np.ndarray, outward: np.ndarray, normal: np.ndarray, offset: float):
         """(n,) signed side of surface points; points on the plane go to the side their solid is on."""
@@ -249,7 +271,7 @@ class _Decomposer:
         s_sp = self._surface_side(sp, piece.outward[::stride], normal, offset)
         sec = piece.section[::stride]
         s_sec = sec @ normal - offset if len(sec) else np.zeros(0)
-        cen = self.centres(piece.cells)
+        cen = piece.cells
         s_cen = cen @ normal - offset
         cut_a, cut_b = _sections(cen, s_cen, normal, half, ON_PLANE * self.solid.diagonal)
         return ([np.vstack([sp[s_sp < 0], sec[s_sec < 0], cut_a]), np.vstack([sp[s_sp >= 0], sec[s_sec >= 0], cut_b])],
@@ -258,7 +280,7 @@ class _Decomposer:
     def candidates(self, piece: _Piece) -> list[tuple[np.ndarray, float]]:
         """Cut planes to try: the mesh's own planes through the piece (only those on a flat-faced
         mesh) and axis-aligned planes at even steps across it."""
-        cen = self.centres(piece.cells)
+        cen = piece.cells
         span = cen if len(cen) else piece.surface
         lo, hi = span.min(axis=0), span.max(axis=0)
         planar = self.planar
@@ -305,7 +327,7 @@ class _Decomposer:
             return None
         _, normal, offset = best
         half = self.solid.spacing * float(np.abs(normal).sum())
-        cen = self.centres(piece.cells)
+        cen = piece.cells
         s_cen = cen @ normal - offset
         cut_a, cut_b = _sections(cen, s_cen, normal, half, ON_PLANE * self.solid.diagonal)
         below_sp = self._surface_side(piece.surface, piece.outward, normal, offset) < 0
@@ -317,7 +339,7 @@ class _Decomposer:
                        piece.cells[s_cen > eps]))
 
     def run(self) -> Decomposition:
-        cells = np.flatnonzero(self.inside_flat)
+        cells = self.centres(np.flatnonzero(self.inside_flat))
         root = _Piece(self.solid.surface, self.solid.surface_normals, self.solid.boundary, np.zeros((0, 3)), cells)
         root.hull = self.hull_of(root)
         done: list[_Piece] = []
@@ -375,10 +397,20 @@ class _Decomposer:
             joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
                            np.concatenate([a.boundary, b.boundary]),
                            np.vstack([a.section, b.section]),
-                           np.concatenate([a.cells, b.cells]))
-            # screened on the hull of the two parts' vertices and a subsample; exact once merged
+                           np.vstack([a.cells, b.cells]))
+            # screened on the hull of the two parts' vertices and a subsample; exact once merged.
+            # The full hull of those first: the fitted one lies within a tenth of the tolerance of
+            # it, so a full hull far over the tolerance cannot pass
             stride = max(1, len(joint.surface) // self.config.score_points)
-            joint.hull = self.hull_of(joint, np.vstack([a.hull.vertices, b.hull.vertices]), stride)
+            points = np.vstack([a.hull.vertices, b.hull.vertices])
+            try:
+                full = ConvexHull(points).equations
+            except QhullError:
+                return
+            full = np.column_stack([full[:, :3], -full[:, 3]])
+            if self.error(joint, full, points.min(axis=0), points.max(axis=0), stride)[0] > 1.25 * self.tol:
+                return
+            joint.hull = self.hull_of(joint, points, stride)
             if joint.hull.error <= self.tol:
                 joints[(i, j)] = joint
 
@@ -404,18 +436,18 @@ class _Decomposer:
 
 
 def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
-    """Fraction of the grid cells inside ``hull`` that are inside the solid (1 when none are)."""
-    lo = np.clip(np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing).astype(int), 0, None)
-    hi = np.minimum(np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing).astype(int),
-                    np.array(solid.inside.shape) - 1)
-    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
-    inside = np.zeros(len(idx), dtype=bool)
-    for start in range(0, len(idx), 65536):  # blocks bound memory
-        cen = solid.cell_centres(idx[start:start + 65536])
-        inside[start:start + 65536] = (cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0
-    if not inside.any():
-        return 1.0
-    return float(solid.inside[tuple(idx[inside].T)].mean())
+    """Fraction of ``hull``'s volume inside the solid: the solid's cells inside the hull over the
+    hull's volume in cells (1 for a hull thinner than a cell)."""
+    cells = np.argwhere(solid.inside)
+    lo = np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing)
+    hi = np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing)
+    cells = cells[np.all((cells >= lo) & (cells <= hi), axis=1)]
+    count = 0
+    for start in range(0, len(cells), 65536):  # blocks bound memory
+        cen = solid.cell_centres(cells[start:start + 65536])
+        count += int(np.count_nonzero((cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0))
+    cells_in_hull = hull.volume / solid.spacing**3
+    return 1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull))
 
 
 def decompose(solid: MeshSolid, config: DecomposeConfig | None = None) -> Decomposition:
