@@ -68,7 +68,8 @@ seconds = time.perf_counter() - t
 np.savez(out, *hulls)
 peak = [l for l in open("/proc/self/status") if l.startswith("VmHWM")]  # this process's own peak
 rss = int(peak[0].split()[1]) / 1024 if peak else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps({"seconds": seconds, "rss_mb": rss, "info": info}))
+use = resource.getrusage(resource.RUSAGE_SELF)  # CPU seconds, all threads: the work, whatever the load
+print(json.dumps({"seconds": seconds, "cpu_s": use.ru_utime + use.ru_stime, "rss_mb": rss, "info": info}))
 """
 
 
@@ -101,7 +102,7 @@ def score(row: dict, reference) -> dict:
     mean, worst = mesh_surface_distance(hulls, reference)
     return {"parts": len(hulls), "max_vertices": max(len(h) for h in hulls), "max_faces": max(faces),
             "iou": mesh_volume_iou(hulls, reference), "surface": mean, "surface_max": worst,
-            "seconds": row["seconds"], "rss_mb": row["rss_mb"], "info": row.get("info", {})}
+            "seconds": row["seconds"], "cpu_s": row.get("cpu_s"), "rss_mb": row["rss_mb"], "info": row.get("info", {})}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -145,16 +146,17 @@ def main(argv: list[str] | None = None) -> int:
 def table(rows: list[dict], tolerances: list[float], thresholds: list[float]) -> str:
     """A markdown table: per mesh, each polysim tolerance and CoACD threshold."""
     tools = [f"polysim@{t:g}" for t in tolerances] + [f"coacd@{t:g}" for t in thresholds]
-    head = "| mesh | wt | tool | parts | max verts | IoU | surf dist | time s | RSS MB |\n|---|---|---|---|---|---|---|---|---|"
+    head = ("| mesh | wt | tool | parts | max verts | IoU | surf dist | time s | CPU s | RSS MB |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         for tool in tools:
             s = r.get(tool, {})
             if "error" in s:
-                lines.append(f"| {r['name']} | {'y' if r['watertight'] else 'n'} | {tool} | {s['error']} |||||||")
+                lines.append(f"| {r['name']} | {'y' if r['watertight'] else 'n'} | {tool} | {s['error']} ||||||||")
                 continue
             lines.append(f"| {r['name']} | {'y' if r['watertight'] else 'n'} | {tool} | {s['parts']} | {s['max_vertices']} | "
-                         f"{s['iou']:.3f} | {s['surface']:.4f} | {s['seconds']:.1f} | {s['rss_mb']:.0f} |")
+                         f"{s['iou']:.3f} | {s['surface']:.4f} | {s['seconds']:.1f} | {s['cpu_s'] or 0:.1f} | {s['rss_mb']:.0f} |")
     return "\n".join(lines)
 
 
