@@ -60,8 +60,8 @@ def _index(path: Path, value, count: int, what: str) -> int:
     return value
 
 
-def _collider_nodes(doc: dict, path: Path = Path("glTF")) -> list[int]:
-    """Indices of nodes holding collision geometry per KHR_physics_rigid_bodies / OMI_physics_body;
+def _collider_nodes(doc: dict, path: Path = Path("glTF")) -> list[tuple[int, int]]:
+    """(collider node, node holding its mesh) per KHR_physics_rigid_bodies / OMI_physics_body;
     malformed metadata (wrong types, indices out of range) is a one-line ``PolysimError``."""
     if not isinstance(doc, dict):
         raise PolysimError(f"{path}: glTF JSON is a {type(doc).__name__}, not an object")
@@ -77,7 +77,7 @@ def _collider_nodes(doc: dict, path: Path = Path("glTF")) -> list[int]:
         body = _field(path, ext, "KHR_physics_rigid_bodies", dict, where)
         geometry = _field(path, _field(path, body, "collider", dict, where), "geometry", dict, where)
         if "node" in geometry:
-            found.append(_index(path, geometry["node"], len(nodes), f"node {i}: collider geometry node"))
+            found.append((i, _index(path, geometry["node"], len(nodes), f"node {i}: collider geometry node")))
             continue
         omi_body = _field(path, ext, "OMI_physics_body", dict, where)
         shape = _field(path, omi_body, "collider", dict, where).get("shape")
@@ -85,22 +85,68 @@ def _collider_nodes(doc: dict, path: Path = Path("glTF")) -> list[int]:
             entry = shapes[_index(path, shape, len(shapes), f"node {i}: collider shape")]
             if not isinstance(entry, dict):
                 raise PolysimError(f"{path}: glTF OMI_physics_shape shape {shape} is not a JSON object")
-            if entry.get("type") == "convex" and "mesh" in node:
-                found.append(i)
+            if entry.get("type") != "convex":
+                continue
+            if "mesh" in node:
+                found.append((i, i))
+                continue
+            mesh = _field(path, entry, "convex", dict, f"OMI_physics_shape shape {shape} ").get("mesh")
+            holders = [k for k, other in enumerate(nodes) if isinstance(other, dict) and other.get("mesh") == mesh]
+            if not holders:
+                raise PolysimError(f"{path}: glTF node {i}: collider shape {shape}: no node holds mesh {mesh!r}")
+            found.append((i, holders[0]))
     return sorted(set(found))
+
+
+def _in_scene(doc: dict) -> set[int]:
+    """The nodes of the default scene's hierarchy."""
+    scenes = doc.get("scenes") or [{}]
+    scene = scenes[doc.get("scene", 0)] if isinstance(doc.get("scene", 0), int) and doc.get("scene", 0) < len(scenes) else {}
+    todo, seen = list(scene.get("nodes", [])), set()
+    while todo:
+        i = todo.pop()
+        if isinstance(i, int) and 0 <= i < len(doc["nodes"]) and i not in seen:
+            seen.add(i)
+            todo += doc["nodes"][i].get("children", [])
+    return seen
+
+
+def _hulls_in_scene(doc: dict, pairs: list[tuple[int, int]]) -> tuple[dict, list[int]]:
+    """A copy of ``doc`` in which a collider's mesh node outside the scene (the extension allows it:
+    viewers then do not draw it) becomes a child of its collider node, so a scene reader places it
+    in the collider's frame; the nodes to read the parts from."""
+    doc = {**doc, "nodes": [dict(n) for n in doc["nodes"]]}
+    inside, nodes, moved = _in_scene(doc), [], {}
+    for collider, hull in pairs:
+        if hull in inside or collider not in inside:
+            nodes.append(hull)
+            continue
+        if hull not in moved:
+            original = doc["nodes"][hull]
+            doc["nodes"].append({k: v for k, v in original.items() if k in ("name", "mesh")})
+            original["name"] = f"{original.get('name', hull)}#outside"  # the copy keeps the name
+            moved[hull] = len(doc["nodes"]) - 1
+        node = doc["nodes"][collider]
+        node["children"] = list(node.get("children", [])) + [moved[hull]]
+        nodes.append(moved[hull])
+    return doc, nodes
 
 
 def read_gltf_parts(path: Path) -> list[trimesh.Trimesh]:
     """Collider nodes of a glTF/GLB (every mesh node when it declares no colliders), Z-up."""
-    from .gltf import Z_UP_TO_Y_UP, read_glb_json
+    from .gltf import Z_UP_TO_Y_UP, read_glb_json, replace_glb_json
 
     data = Path(path).read_bytes()
     try:
         doc = read_glb_json(data) if data[:4] == b"glTF" else json.loads(data)
     except Exception as exc:
         raise PolysimError(f"{path}: cannot read glTF: {describe(exc)}") from exc
-    names = [str(doc["nodes"][i].get("name", f"node{i}")) for i in _collider_nodes(doc, path)]  # checked first
-    scene = read_gltf_scene(Path(path))
+    pairs = _collider_nodes(doc, path)  # checked first
+    moved, hulls = _hulls_in_scene(doc, pairs)
+    names = [str(moved["nodes"][i].get("name", f"node{i}")) for i in hulls]
+    if len(moved["nodes"]) > len(doc["nodes"]):  # read the copy with every hull in the scene
+        data = replace_glb_json(data, moved) if data[:4] == b"glTF" else json.dumps(moved).encode()
+    scene = read_gltf_scene(Path(path), data)
     if not names:
         names = [n for n in scene.graph.nodes_geometry]
     parts = []

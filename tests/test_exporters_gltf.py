@@ -66,10 +66,16 @@ def test_khronos_validator_reports_no_errors_or_warnings(glbs):
     run = subprocess.run([node, "-e", VALIDATE_JS, str(VALIDATOR), str(plain), str(ucx)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    for issues in json.loads(run.stdout):
+    for path, issues in zip((plain, ucx), json.loads(run.stdout)):
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
-        # only the physics extensions the validator does not know are mentioned, as infos
-        assert {m["code"] for m in issues["messages"]} <= {"UNSUPPORTED_EXTENSION"}
+        # infos only: the physics extensions the validator does not know, and the hull nodes
+        # outside the scene that only those extensions refer to
+        assert {m["code"] for m in issues["messages"]} <= {"UNSUPPORTED_EXTENSION", "UNUSED_OBJECT"}
+        doc = read_glb_json(path.read_bytes())
+        hulls = {f"/nodes/{n['extensions']['KHR_physics_rigid_bodies']['collider']['geometry']['node']}"
+                 for n in doc["nodes"] if "collider" in n.get("extensions", {}).get("KHR_physics_rigid_bodies", {})}
+        unused = {m["pointer"] for m in issues["messages"] if m["code"] == "UNUSED_OBJECT"}
+        assert unused == (hulls if path == plain else set()), issues["messages"]
 
 
 def test_extension_json_matches_the_published_schemas(glbs):
@@ -110,13 +116,24 @@ def test_body_and_collider_structure(glbs):
     assert root["extensions"]["OMI_physics_body"]["motion"]["type"] == "dynamic"
     shapes = doc["extensions"]["OMI_physics_shape"]["shapes"]
     children = [doc["nodes"][i] for i in root["children"]]
-    assert len(children) == len(parts) == len(shapes) == len(doc["meshes"])
-    for index, node in zip(root["children"], children):
+    colliders = [n for n in children if "KHR_physics_rigid_bodies" in n.get("extensions", {})]
+    assert len(colliders) == len(parts) == len(shapes)
+    for node in colliders:
+        assert "mesh" not in node and node["name"].startswith("chair_part")
         geometry = node["extensions"]["KHR_physics_rigid_bodies"]["collider"]["geometry"]
-        assert geometry == {"node": index, "convexHull": True}
+        hull = doc["nodes"][geometry["node"]]
+        assert geometry["convexHull"] is True and hull["name"] == node["name"] + "_hull"
+        assert geometry["node"] not in root["children"]  # outside the scene: not rendered
         shape = shapes[node["extensions"]["OMI_physics_body"]["collider"]["shape"]]
-        assert shape == {"type": "convex", "convex": {"mesh": node["mesh"]}}
-        assert node["name"].startswith("chair_part")
+        assert shape == {"type": "convex", "convex": {"mesh": hull["mesh"]}}
+    # what a viewer draws is the visual alone: the union of the parts, one mesh with a material
+    drawn = [n for n in children if "mesh" in n]
+    assert [n["name"] for n in drawn] == ["chair_visual"]
+    assert doc["meshes"][drawn[0]["mesh"]]["primitives"][0]["material"] == 0
+    union = trimesh.util.concatenate(parts)
+    scene = trimesh.load(str(plain), force="scene")
+    assert [scene.graph[n][1] for n in scene.graph.nodes_geometry] == ["chair_visual"]
+    assert scene.geometry["chair_visual"].area < union.area  # shared faces are gone
 
 
 def test_ucx_names_and_render_node(glbs):
@@ -131,9 +148,9 @@ def test_ucx_names_and_render_node(glbs):
 def test_trimesh_reloads_the_same_parts(glbs):
     parts, plain, _ = glbs
     scene = trimesh.load(str(plain), force="scene")
-    assert len(scene.geometry) == len(parts)
-    np.testing.assert_allclose(sorted(g.volume for g in scene.geometry.values()),
-                               sorted(p.volume for p in parts), rtol=1e-5)
+    hulls = [g for name, g in scene.geometry.items() if name.startswith("chair_part")]
+    assert len(hulls) == len(parts) and len(scene.geometry) == len(parts) + 1  # + the visual
+    np.testing.assert_allclose(sorted(g.volume for g in hulls), sorted(p.volume for p in parts), rtol=1e-5)
     back = read_parts(plain)  # glTF is Y-up; read_parts restores Z-up
     assert len(back) == len(parts)
     for got, want in zip(back, parts):

@@ -420,7 +420,7 @@ def _set(path: list, value):
 def _omi_only(shape):
     def edit(doc):
         for node in doc["nodes"][1:]:
-            node["extensions"].pop("KHR_physics_rigid_bodies")
+            node.get("extensions", {}).pop("KHR_physics_rigid_bodies", None)
         doc["nodes"][1]["extensions"]["OMI_physics_body"]["collider"]["shape"] = shape
     return edit
 
@@ -428,7 +428,7 @@ def _omi_only(shape):
 GEOMETRY = ["nodes", 1, "extensions", "KHR_physics_rigid_bodies", "collider", "geometry", "node"]
 CRAFTED_GLB = {
     "node_abc": (_set(GEOMETRY, "abc"), "collider geometry node 'abc' is not an index"),
-    "node_99": (_set(GEOMETRY, 99), "collider geometry node 99 is not an index from 0 to 2"),
+    "node_99": (_set(GEOMETRY, 99), "collider geometry node 99 is not an index from 0 to 5"),
     "node_-1": (_set(GEOMETRY, -1), "collider geometry node -1 is not an index"),
     "node_true": (_set(GEOMETRY, True), "collider geometry node True"),
     "extensions_list": (_set(["extensions"], []), "'extensions' is a list, not a JSON object"),

@@ -20,11 +20,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: the prev
 import mujoco  # noqa: E402
 import numpy as np
 import pytest
-import trimesh
 import yourdfpy
 from lxml import etree
 
-from exporters import ExportOptions, export
+from exporters import ExportOptions, export, read_parts
 from polysim.cli import main
 from polysim.errors import PolysimError
 from polysim.io import save_ply
@@ -117,8 +116,7 @@ def test_urdf_parses_and_loads_its_collision_meshes(exported):
 def test_glb_reloads_with_the_title(exported):
     _, results = exported
     for name, (out, written) in results.items():
-        scene = trimesh.load_scene(str(written["gltf"]))
-        assert len(scene.geometry) == 2
+        assert len(read_parts(written["gltf"])) == 2
         data = written["gltf"].read_bytes()
         length = int.from_bytes(data[12:16], "little")
         doc = json.loads(data[20 : 20 + length])

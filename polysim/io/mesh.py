@@ -141,13 +141,20 @@ def read_off(path: Path) -> RawMesh:
     return RawMesh(vertices, triangulate_fans(path, polygons, nv), {"format": "off"})
 
 
-def read_gltf_scene(path: Path):
-    """A glTF 2.0 file (``.glb`` or ``.gltf``) as a ``trimesh.Scene``; one-line error when malformed."""
+def read_gltf_scene(path: Path, data: bytes | None = None):
+    """A glTF 2.0 file (``.glb`` or ``.gltf``) as a ``trimesh.Scene`` (from ``data`` instead of
+    the file's bytes when given; external buffers resolve beside ``path``); one-line error when
+    malformed."""
+    import io
+
     import trimesh
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     try:
-        return trimesh.load_scene(str(path))
+        if data is None:
+            return trimesh.load_scene(str(path))
+        return trimesh.load_scene(io.BytesIO(data), file_type="glb" if data[:4] == b"glTF" else "gltf",
+                                  resolver=trimesh.resolvers.FilePathResolver(str(Path(path).resolve().parent)))
     except Exception as exc:  # trimesh raises many types on malformed glTF
         raise fail(path, f"cannot read glTF: {describe(exc)}") from None
 
