@@ -69,6 +69,12 @@ def planned_files(outdir, name: str, formats: Sequence[str], options: ExportOpti
         else:
             paths += [outdir / a for a in prepared.asset_files(options.mesh_format)]
             paths += [outdir / a for a in prepared.visual_files()]
+    elif "usd" in formats:  # the stage embeds its meshes but refers to its textures
+        if prepared is None:
+            paths += sorted(p for p in (outdir / ASSETS).glob(f"{base}_tex*.png")
+                            if re.fullmatch(rf"{re.escape(base)}_tex\d+\.png", p.name))
+        else:
+            paths += [outdir / a for a in prepared.texture_files()]
     if options.package:
         paths += manifest_to_write(outdir, options.package)
     return paths

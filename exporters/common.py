@@ -52,15 +52,18 @@ class Prepared:
         """The texture asset name of each visual piece (``assets/<name>.png``), or None."""
         return texture_names(self.base, self.visual)
 
+    def texture_files(self) -> dict[str, bytes]:
+        """One PNG per distinct texture (``assets/<name>.png``) and its bytes."""
+        return {f"{ASSETS}/{texture}.png": piece.texture
+                for piece, texture in zip(self.visual, self.textures) if texture is not None}
+
     def visual_files(self) -> dict[str, bytes]:
         """The visual's files relative to the output folder (OBJ + MTL per piece, one PNG per
         distinct texture) and their bytes."""
         files = {}
         for name, piece, texture in zip(self.visual_names, self.visual, self.textures):
             files.update({f"{ASSETS}/{rel}": data for rel, data in obj_files(name, piece, texture).items()})
-            if texture is not None:
-                files[f"{ASSETS}/{texture}.png"] = piece.texture
-        return files
+        return {**files, **self.texture_files()}
 
 
 def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions) -> Prepared:

@@ -5,7 +5,9 @@ Layout (Z up, metres): the default prim ``/<name>`` is an Xform with ``PhysicsRi
 ``/<name>/collision/<part>`` holds one Mesh per convex part with ``PhysicsCollisionAPI`` and
 ``PhysicsMeshCollisionAPI`` (approximation ``convexHull``), purpose ``guide`` so it is not
 rendered, bound to a physics material carrying the friction; ``/<name>/visual/<piece>`` holds
-the visual meshes (display colour, texture coordinates) with no collision. A fixed object
+the visual meshes (display colour, texture coordinates) with no collision, each bound to a
+``UsdPreviewSurface`` material whose base colour is its colour or its texture
+(``assets/<name>_texNN.png``, shared with the other formats). A fixed object
 (``freejoint=False``) gets ``kinematicEnabled``. The stage embeds its meshes: no part files.
 """
 
@@ -15,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import Prepared
+from .common import ASSETS, Prepared
 from .files import atomic_write
 from .options import ExportOptions
 
@@ -95,18 +97,51 @@ def usda_text(prep: Prepared, options: ExportOptions) -> str:
             physics, UsdShade.Tokens.weakerThanDescendants, "physics")
 
     UsdGeom.Scope.Define(stage, f"{top}/visual")
-    for name, piece in zip(prep.visual_names, prep.visual):
+    for name, piece, texture in zip(prep.visual_names, prep.visual, prep.textures):
         mesh = _mesh(stage, f"{top}/visual/{prim_name(name)}", piece.vertices, piece.faces)
         mesh.CreateDisplayColorAttr([Gf.Vec3f(*piece.rgba[:3])])
         if piece.uv is not None:
             st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
                                                          UsdGeom.Tokens.vertex)
             st.Set(piece.uv.astype(np.float32))
+        look = _look(stage, f"{looks.GetPath()}/{prim_name(name)}", piece.rgba,
+                     texture if piece.uv is not None else None)
+        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(look)
     return stage.GetRootLayer().ExportToString()
 
 
+def _look(stage, path: str, rgba, texture: str | None):
+    """A ``UsdPreviewSurface`` material: the colour, or the texture ``assets/<texture>.png`` read
+    through the mesh's ``st`` coordinates."""
+    from pxr import Gf, Sdf, UsdShade
+
+    material = UsdShade.Material.Define(stage, path)
+    surface = UsdShade.Shader.Define(stage, f"{path}/surface")
+    surface.CreateIdAttr("UsdPreviewSurface")
+    surface.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(1.0)
+    surface.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
+    surface.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(rgba[3]))
+    colour = surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f)
+    if texture is None:
+        colour.Set(Gf.Vec3f(*[float(c) for c in rgba[:3]]))
+    else:
+        reader = UsdShade.Shader.Define(stage, f"{path}/st")
+        reader.CreateIdAttr("UsdPrimvarReader_float2")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+        image = UsdShade.Shader.Define(stage, f"{path}/texture")
+        image.CreateIdAttr("UsdUVTexture")
+        image.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(f"./{ASSETS}/{texture}.png"))
+        image.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+        image.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
+        colour.ConnectToSource(image.ConnectableAPI(), "rgb")
+    material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
+    return material
+
+
 def write(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
-    """Write ``<name>.usda``; returns ``{"usd": path}``."""
+    """Write ``<name>.usda`` and the textures it refers to; returns ``{"usd": path}``."""
     path = Path(outdir) / f"{prep.base}.usda"
+    for rel, data in prep.texture_files().items():
+        atomic_write(Path(outdir) / rel, data)
     atomic_write(path, usda_text(prep, options))
     return {"usd": path}

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import jsonschema
 import numpy as np
+import pybullet_data
 import pytest
 import trimesh
 from referencing import Registry
@@ -16,6 +17,7 @@ from referencing.jsonschema import DRAFT202012
 
 from exporters import ExportOptions, read_parts, union_mass_properties, write_gltf
 from exporters.gltf import read_glb_json
+from exporters.visual import load_visual
 from polysim.evaluation.shapes import get_solid
 
 REPO = Path(__file__).resolve().parents[1]
@@ -157,3 +159,30 @@ def test_trimesh_reloads_the_same_parts(glbs):
         hull = trimesh.convex.convex_hull(want.vertices)
         np.testing.assert_allclose(got.bounds, hull.bounds, atol=1e-6)
         assert got.volume == pytest.approx(hull.volume, rel=1e-5)
+
+
+TRAY = Path(pybullet_data.getDataPath()) / "tray" / "tray_textured.obj"  # 5 objects, one JPEG texture
+
+
+@pytest.mark.skipif(not TRAY.is_file(), reason="pybullet_data has no textured tray")
+def test_a_textured_visual_keeps_its_texture_and_passes_the_validator(tmp_path):
+    parts = _parts("l_bracket")
+    glb = write_gltf(parts, tmp_path, "tray", ExportOptions(visual=TRAY))["gltf"]
+    doc = read_glb_json(glb.read_bytes())
+    assert len(doc["images"]) == 1 and doc["images"][0]["mimeType"] == "image/png"  # shared by 5 pieces
+    assert [m["pbrMetallicRoughness"]["baseColorTexture"]["index"] for m in doc["materials"]] == [0] * 5
+    scene = trimesh.load(str(glb), force="scene")
+    drawn = [scene.geometry[scene.graph[n][1]] for n in sorted(scene.graph.nodes_geometry)]  # tray_visual00..04
+    source = trimesh.load(str(TRAY), force="mesh")
+    assert len(drawn) == 5 and all(g.visual.material.baseColorTexture is not None for g in drawn)
+    assert drawn[0].visual.material.baseColorTexture.size == source.visual.material.image.size
+    # the texture coordinates come back as they went in (glTF's origin is top left, OBJ's bottom left)
+    pieces = load_visual(TRAY)
+    np.testing.assert_allclose(drawn[0].visual.uv, pieces[0].uv, atol=1e-6)
+    assert len(read_parts(glb)) == len(parts)
+    node = shutil.which("node")
+    if node is None or not VALIDATOR.is_dir():
+        pytest.skip("node or gltf-validator missing")
+    run = subprocess.run([node, "-e", VALIDATE_JS, str(VALIDATOR), str(glb)], capture_output=True, text=True, timeout=120)
+    (issues,) = json.loads(run.stdout)
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]

@@ -3,7 +3,11 @@ Sim reads, and usd-core's validators (what ``usdchecker`` runs) report no errors
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
+import pybullet_data
 import pytest
 
 from exporters import ExportOptions, export, union_mass_properties
@@ -77,3 +81,33 @@ def test_hostile_names_become_valid_prim_paths(tmp_path):
     assert root.GetName() == "_3d-scan_u_x".replace("-", "_") and root.GetDisplayName() == '3d-scan <ü> "x"'
     assert len([p for p in stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI)]) == 2
     assert validation_errors(stage) == []
+
+
+TRAY = Path(pybullet_data.getDataPath()) / "tray" / "tray_textured.obj"
+
+
+@pytest.mark.skipif(not TRAY.is_file(), reason="pybullet_data has no textured tray")
+def test_a_textured_visual_gets_a_preview_surface_reading_its_texture(tmp_path):
+    parts = _parts("l_bracket")
+    written = export(parts, tmp_path, "tray", formats="usd", options=ExportOptions(visual=TRAY))
+    assert sorted(p.name for p in (tmp_path / "assets").iterdir()) == ["tray_tex00.png"]  # nothing else
+    stage = Usd.Stage.Open(str(written["usd"]))
+    visuals = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and "/visual/" in str(p.GetPath())]
+    assert len(visuals) == 5
+    for prim in visuals:
+        material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+        surface = material.ComputeSurfaceSource()[0]
+        assert surface.GetIdAttr().Get() == "UsdPreviewSurface"
+        source = surface.GetInput("diffuseColor").GetConnectedSources()[0][0].source
+        texture = UsdShade.Shader(source.GetPrim())
+        assert texture.GetIdAttr().Get() == "UsdUVTexture"
+        resolved = texture.GetInput("file").Get().resolvedPath
+        assert resolved and os.path.samefile(resolved, tmp_path / "assets" / "tray_tex00.png")
+        assert UsdGeom.PrimvarsAPI(prim).GetPrimvar("st").Get() is not None
+    assert validation_errors(stage) == []
+    # untextured pieces get their colour as a plain preview surface
+    plain = export(parts, tmp_path / "plain", "part", formats="usd")
+    stage = Usd.Stage.Open(str(plain["usd"]))
+    (prim,) = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and "/visual/" in str(p.GetPath())]
+    surface = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0].ComputeSurfaceSource()[0]
+    assert surface.GetInput("diffuseColor").Get() is not None and not (tmp_path / "plain" / "assets").exists()
