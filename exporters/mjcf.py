@@ -67,8 +67,8 @@ def object_spec(prep: Prepared, options: ExportOptions, outdir: Path):
 
     for name, rel in zip(prep.names, prep.asset_files(options.mesh_format)):
         mesh = spec.add_mesh(name=name, file=rel)
-        if options.maxhullvert is not None:
-            mesh.maxhullvert = int(options.maxhullvert)
+        if options.max_hull_vertices is not None:
+            mesh.maxhullvert = int(options.max_hull_vertices)
     for texture in dict.fromkeys(t for t in prep.textures if t is not None):
         spec.add_texture(name=texture, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{ASSETS}/{texture}.png")
     for name, piece, texture in zip(prep.visual_names, prep.visual, prep.textures):

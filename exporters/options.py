@@ -20,7 +20,7 @@ class ExportOptions:
         Gazebo ``mu1``/``mu2``), glTF and USD use the sliding one, pybullet also the other two.
     condim: MuJoCo contact dimensionality (1, 3, 4 or 6).
     margin: MuJoCo collision margin in metres (0 = contacts only on penetration).
-    maxhullvert: MuJoCo's limit on vertices of the hull it builds per mesh (None = no limit).
+    max_hull_vertices: vertices per part at most, written as MuJoCo's ``maxhullvert`` (None = no limit).
     freejoint: give the MJCF body a free joint (a loose object) rather than welding it to the world.
     drop_height: gap between the object's lowest point and the floor in ``<name>.scene.xml``, as a
         fraction of the bounding-box diagonal (the object file keeps its body at its own origin).
@@ -40,7 +40,7 @@ class ExportOptions:
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     condim: int = 3
     margin: float = 0.0
-    maxhullvert: int | None = None
+    max_hull_vertices: int | None = None
     freejoint: bool = True
     drop_height: float = 0.1
     mesh_format: str = "obj"
@@ -61,8 +61,8 @@ class ExportOptions:
         if self.condim not in (1, 3, 4, 6) or isinstance(self.condim, bool):
             raise PolysimError(f"condim must be 1, 3, 4 or 6, got {self.condim!r}")
         require_number(self.margin, "margin", 0)
-        if self.maxhullvert is not None:  # MuJoCo refuses fewer than 4
-            require_number(self.maxhullvert, "maxhullvert", 4, integer=True)
+        if self.max_hull_vertices is not None:  # MuJoCo refuses fewer than 4
+            require_number(self.max_hull_vertices, "max_hull_vertices", 4, integer=True)
         require_number(self.drop_height, "drop_height", 0)
         require_number(self.scale, "scale", 0, low_ok=False)
         if self.mesh_format not in ("obj", "stl"):

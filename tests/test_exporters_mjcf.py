@@ -57,7 +57,7 @@ def test_scene_compiles_and_steps_one_second_cleanly(tmp_path, solid):
 
 def test_menagerie_layout_and_options(tmp_path):
     parts = _solid_parts("u_channel")
-    options = ExportOptions(friction=(0.7, 0.01, 0.001), condim=4, margin=0.002, maxhullvert=6)
+    options = ExportOptions(friction=(0.7, 0.01, 0.001), condim=4, margin=0.002, max_hull_vertices=6)
     paths = write_mjcf(parts, tmp_path, "channel", options)
     root = etree.parse(str(paths["mjcf"])).getroot()
     assert root.find("compiler").get("meshdir") is None  # paths relative to the object file

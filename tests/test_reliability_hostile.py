@@ -297,7 +297,7 @@ BAD_EXPORT_OPTIONS = [
     (["--mass", "-1"], "--mass"), (["--friction", "nan", "0", "0"], "--friction"),
     (["--friction", "1", "inf", "0"], "--friction"), (["--friction", "-1", "0", "0"], "--friction"),
     (["--margin", "nan"], "--margin"), (["--margin", "-0.1"], "--margin"),
-    (["--maxhullvert", "2"], "--maxhullvert"), (["--maxhullvert", "-5"], "--maxhullvert"),
+    (["--max-hull-vertices", "2"], "--max-hull-vertices"), (["--max-hull-vertices", "-5"], "--max-hull-vertices"),
 ]
 
 
@@ -315,7 +315,7 @@ def test_export_refuses_every_bad_number_before_reading_or_writing(tmp_path, cap
 
 @pytest.mark.parametrize("field,value", [("density", float("inf")), ("mass", float("nan")), ("margin", -1.0),
                                          ("friction", (float("nan"), 0.0, 0.0)), ("friction", (1.0, 0.0)),
-                                         ("maxhullvert", 3), ("maxhullvert", 4.5), ("condim", 2),
+                                         ("max_hull_vertices", 3), ("max_hull_vertices", 4.5), ("condim", 2),
                                          ("drop_height", float("inf"))])
 def test_export_options_refuse_bad_numbers_in_the_api(field, value):
     with pytest.raises(PolysimError, match=field.split("_")[0]) as caught:

@@ -27,7 +27,9 @@ def add_asset_arguments(p: argparse.ArgumentParser, with_name: bool = True) -> N
                    "pybullet all three)")
     g.add_argument("--condim", type=int, default=3, choices=(1, 3, 4, 6), help="MuJoCo condim")
     g.add_argument("--margin", type=float, default=0.0, help="MuJoCo contact margin in metres")
-    g.add_argument("--maxhullvert", type=int, help="MuJoCo's hull vertex limit per mesh")
+    g.add_argument("--max-hull-vertices", type=int, metavar="N",
+                   help="vertices per convex part at most: the mesh decomposition's budget (default 64, PhysX's "
+                   "GPU limit) and, when given, MuJoCo's maxhullvert on every part")
     g.add_argument("--fixed", action="store_true", help="no free joint: the object is fixed to the world")
     g.add_argument("--mesh-format", choices=("obj", "stl"), default="obj", help="part mesh files (default obj)")
     g.add_argument("--package", help="the output folder is the ROS package PACKAGE: writes package.xml, URDF "
@@ -44,7 +46,8 @@ def export_options(args: argparse.Namespace, **overrides):
 
     values = dict(
         scale=metres_per_unit(args.units, args.scale), density=args.density, mass=args.mass,
-        friction=tuple(args.friction), condim=args.condim, margin=args.margin, maxhullvert=args.maxhullvert,
+        friction=tuple(args.friction), condim=args.condim, margin=args.margin,
+        max_hull_vertices=args.max_hull_vertices,
         freejoint=not args.fixed, mesh_format=args.mesh_format, package=args.package, visual=args.visual,
         ucx=args.ucx, overwrite=getattr(args, "overwrite", False),
     )

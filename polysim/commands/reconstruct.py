@@ -49,7 +49,6 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--tolerance", type=float, metavar="FRACTION",
                    help="meshes: how far a part may stray from the mesh's solid, fraction of the diagonal "
                    "(smaller: more parts, closer fit; default from the mesh config)")
-    p.add_argument("--max-hull-vertices", type=int, metavar="N", help="meshes: vertices per part at most (default 64)")
     p.add_argument("--max-parts", type=int, metavar="N", help="meshes: parts at most (default unlimited)")
     p.add_argument("--formats", default=DEFAULT_FORMATS,
                    help=f"comma list of export formats ({DEFAULT_FORMATS}...), or 'none' (default {DEFAULT_FORMATS})")
@@ -213,7 +212,7 @@ def reconstruct_files(input_path: Path, outdir: Path, options: ReconstructOption
 
                 # the budget is the limit the exporter was asked to respect; physics in metres, as
                 # simulated; fidelity is the pipeline's, measured in input units on the same target
-                config = dataclasses.replace(QUICK, max_vertices=assets.maxhullvert)
+                config = dataclasses.replace(QUICK, max_vertices=assets.max_hull_vertices)
                 report = dataclasses.replace(quick_check(scaled(result.meshes(), assets.scale), config),
                                              fidelity=result.fidelity, against=result.name)
         written = {key: outdir / path.relative_to(stage) for key, path in written.items()}
