@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import mujoco
@@ -170,3 +171,18 @@ def test_mjcf_written_by_mujoco_converts_with_everything_else_kept(tmp_path):
         for g in mine:  # (each box is a world AABB of a rotated one, so only centres are compared)
             centre, _ = box(g)
             assert np.all(np.abs(centre - vc) <= vh * 1.1 + 1e-3)
+
+
+@pytest.mark.slow
+def test_robot_takes_the_decomposition_tolerance_and_budgets(tmp_path, capsys):
+    model, pkgs = _two_link_robot(tmp_path)
+    trimesh.creation.icosphere(subdivisions=3, radius=0.05).export(pkgs / "parts" / "box.obj")  # curved: decomposed
+    out = tmp_path / "out"
+    assert main(["robot", str(model), "-o", str(out), "--package-path", str(pkgs), "--quiet",
+                 "--tolerance", "0.05", "--max-hull-vertices", "10", "--max-parts", "2"]) == 0
+    parts = [trimesh.load(p, process=False) for p in sorted((out / "meshes").glob("*_part*.obj"))]
+    assert 1 <= len(parts) <= 2 and all(len(p.vertices) <= 10 for p in parts)
+    budget = dict(json.loads((out / "pair.links.json").read_text())["budget"]["mesh"])
+    assert budget == {"tolerance": 0.05, "max_hull_vertices": 10, "max_parts": 2}
+    assert main(["robot", str(model), "-o", str(tmp_path / "bad"), "--max-hull-vertices", "3"]) == 2
+    assert "max_hull_vertices" in capsys.readouterr().err and not (tmp_path / "bad").exists()

@@ -10,6 +10,28 @@ from pathlib import Path
 from exporters.units import UNITS
 
 
+HULL_VERTICES_HELP = ("vertices per convex part at most: the mesh decomposition's budget (default 64, PhysX's "
+                      "GPU limit) and, when given, MuJoCo's maxhullvert on every part")
+#: The mesh decomposition's settings a command line may give (``polysim.stages.mesh_decompose``).
+DECOMPOSITION_FLAGS = ("tolerance", "max_hull_vertices", "max_parts")
+
+
+def add_decomposition_arguments(p: argparse.ArgumentParser, hull_vertices: bool = True) -> None:
+    """Add the mesh decomposition's tolerance and budgets to ``p`` (``--max-hull-vertices`` only when
+    ``hull_vertices``: the asset options carry it where both are added)."""
+    p.add_argument("--tolerance", type=float, metavar="FRACTION",
+                   help="meshes: how far a part may stray from the mesh's solid, fraction of the diagonal "
+                   "(smaller: more parts, closer fit; default from the mesh config)")
+    if hull_vertices:
+        p.add_argument("--max-hull-vertices", type=int, metavar="N", help=HULL_VERTICES_HELP)
+    p.add_argument("--max-parts", type=int, metavar="N", help="meshes: parts at most (default unlimited)")
+
+
+def decomposition_settings(args: argparse.Namespace) -> tuple[tuple[str, float | int], ...]:
+    """The decomposition settings given on the command line, as ``(field, value)`` pairs."""
+    return tuple((k, getattr(args, k)) for k in DECOMPOSITION_FLAGS if getattr(args, k, None) is not None)
+
+
 def add_asset_arguments(p: argparse.ArgumentParser, with_name: bool = True) -> None:
     """Add the asset options to ``p`` (``--name`` unless ``with_name`` is False)."""
     g = p.add_argument_group("assets")
@@ -27,9 +49,7 @@ def add_asset_arguments(p: argparse.ArgumentParser, with_name: bool = True) -> N
                    "pybullet all three)")
     g.add_argument("--condim", type=int, default=3, choices=(1, 3, 4, 6), help="MuJoCo condim")
     g.add_argument("--margin", type=float, default=0.0, help="MuJoCo contact margin in metres")
-    g.add_argument("--max-hull-vertices", type=int, metavar="N",
-                   help="vertices per convex part at most: the mesh decomposition's budget (default 64, PhysX's "
-                   "GPU limit) and, when given, MuJoCo's maxhullvert on every part")
+    g.add_argument("--max-hull-vertices", type=int, metavar="N", help=HULL_VERTICES_HELP)
     g.add_argument("--fixed", action="store_true", help="no free joint: the object is fixed to the world")
     g.add_argument("--mesh-format", choices=("obj", "stl"), default="obj", help="part mesh files (default obj)")
     g.add_argument("--package", help="the output folder is the ROS package PACKAGE: writes package.xml, URDF "

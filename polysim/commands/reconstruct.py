@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from exporters import ExportOptions
-from polysim.commands.asset_options import add_asset_arguments, export_options
+from polysim.commands.asset_options import (add_asset_arguments, add_decomposition_arguments,
+                                            decomposition_settings, export_options)
 from polysim.errors import PolysimError, printable
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
@@ -46,10 +47,7 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="wall-clock budget of the reconstruction after reading the input; when it runs out the best result so "
                    "far is used, with a warning (a limited run depends on the machine's speed)")
-    p.add_argument("--tolerance", type=float, metavar="FRACTION",
-                   help="meshes: how far a part may stray from the mesh's solid, fraction of the diagonal "
-                   "(smaller: more parts, closer fit; default from the mesh config)")
-    p.add_argument("--max-parts", type=int, metavar="N", help="meshes: parts at most (default unlimited)")
+    add_decomposition_arguments(p, hull_vertices=False)  # --max-hull-vertices is an asset option
     p.add_argument("--formats", default=DEFAULT_FORMATS,
                    help=f"comma list of export formats ({DEFAULT_FORMATS}...), or 'none' (default {DEFAULT_FORMATS})")
     p.add_argument("--no-preview", action="store_true", help="do not render the preview PNG")
@@ -107,8 +105,7 @@ class ReconstructOptions:
                    check=not args.no_check, timings=args.timings, quiet=args.quiet,
                    overwrite=getattr(args, "overwrite", False), name=getattr(args, "name", None),
                    assets=export_options(args),
-                   mesh=tuple((k, getattr(args, k)) for k in ("tolerance", "max_hull_vertices", "max_parts")
-                              if getattr(args, k, None) is not None))
+                   mesh=decomposition_settings(args))
 
 
 def parse_formats(text: str) -> tuple[str, ...]:

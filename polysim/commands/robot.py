@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from polysim.commands.asset_options import add_decomposition_arguments, decomposition_settings
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -22,6 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--package-path", type=Path, action="append", default=[],
                    help="folder searched for package://NAME/... (repeatable; the model's folder is searched last)")
     p.add_argument("--time-limit", type=float, metavar="SECONDS", help="polytope search budget per link mesh")
+    add_decomposition_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
     p.add_argument("--solver", help="polytope solver (ea or exact)")
     p.add_argument("--config", type=Path, help="JSON or TOML file of stage settings")
@@ -35,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from polysim.robot.links import LinkBudget
 
     budget = LinkBudget(time_limit=args.time_limit, seed=args.seed, config=args.config,
-                        solver=args.solver)
+                        solver=args.solver, mesh=decomposition_settings(args))
+    budget.config_for_meshes()  # bad settings are refused before any work
     options = RobotOptions(use=args.use, package_paths=tuple(args.package_path), budget=budget,
                            overwrite=args.overwrite, quiet=args.quiet)
     result = convert_robot(args.model, args.output, options)

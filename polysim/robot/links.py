@@ -37,12 +37,22 @@ class LinkBudget:
     seed: seeds sampling and the search.
     config: a JSON/TOML file of stage settings (None: defaults).
     solver: a solver name (None: the config's).
+    mesh: the mesh decomposition's settings over the config's, ``(field, value)`` pairs
+        (``tolerance``, ``max_hull_vertices``, ``max_parts``).
     """
 
     time_limit: float | None = None
     seed: int = 0
     config: Path | None = None
     solver: str | None = None
+    mesh: tuple[tuple[str, float | int], ...] = ()
+
+    def config_for_meshes(self):
+        """The pipeline ``Config`` every link mesh runs with (PolysimError for bad settings)."""
+        from polysim.commands.reconstruct import ReconstructOptions, build_config
+
+        return build_config(ReconstructOptions(seed=self.seed, solver=self.solver, config=self.config,
+                                               time_limit=self.time_limit, mesh=self.mesh))
 
 
 @dataclass
@@ -120,12 +130,10 @@ class LinkDecomposer:
         samples (``polysim.checks.fidelity``: ``mean``/``p95`` input -> parts, ``passed``, ``failures``)."""
         from exporters.hulls import prepare_parts
         from polysim import io
-        from polysim.commands.reconstruct import ReconstructOptions, build_config
         from polysim.pipeline import reconstruct
 
         budget = self.budget
-        config = build_config(ReconstructOptions(seed=budget.seed, solver=budget.solver, config=budget.config,
-                                                 time_limit=budget.time_limit))
+        config = budget.config_for_meshes()
         # Through a file, so the pipeline takes its mesh path (the solid the mesh bounds).
         with tempfile.TemporaryDirectory(prefix="polysim-link-") as tmp:
             path = io.save_ply(Path(tmp) / f"{name}.ply", mesh.vertices, faces=mesh.faces)
