@@ -9,6 +9,7 @@ from pathlib import Path
 
 import jsonschema
 import numpy as np
+import pybullet_data
 import pytest
 import trimesh
 from referencing import Registry
@@ -16,6 +17,7 @@ from referencing.jsonschema import DRAFT202012
 
 from exporters import ExportOptions, read_parts, union_mass_properties, write_gltf
 from exporters.gltf import read_glb_json
+from exporters.visual import load_visual
 from polysim.evaluation.shapes import get_solid
 
 REPO = Path(__file__).resolve().parents[1]
@@ -66,10 +68,16 @@ def test_khronos_validator_reports_no_errors_or_warnings(glbs):
     run = subprocess.run([node, "-e", VALIDATE_JS, str(VALIDATOR), str(plain), str(ucx)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    for issues in json.loads(run.stdout):
+    for path, issues in zip((plain, ucx), json.loads(run.stdout)):
         assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
-        # only the physics extensions the validator does not know are mentioned, as infos
-        assert {m["code"] for m in issues["messages"]} <= {"UNSUPPORTED_EXTENSION"}
+        # infos only: the physics extensions the validator does not know, and the hull nodes
+        # outside the scene that only those extensions refer to
+        assert {m["code"] for m in issues["messages"]} <= {"UNSUPPORTED_EXTENSION", "UNUSED_OBJECT"}
+        doc = read_glb_json(path.read_bytes())
+        hulls = {f"/nodes/{n['extensions']['KHR_physics_rigid_bodies']['collider']['geometry']['node']}"
+                 for n in doc["nodes"] if "collider" in n.get("extensions", {}).get("KHR_physics_rigid_bodies", {})}
+        unused = {m["pointer"] for m in issues["messages"] if m["code"] == "UNUSED_OBJECT"}
+        assert unused == (hulls if path == plain else set()), issues["messages"]
 
 
 def test_extension_json_matches_the_published_schemas(glbs):
@@ -110,13 +118,24 @@ def test_body_and_collider_structure(glbs):
     assert root["extensions"]["OMI_physics_body"]["motion"]["type"] == "dynamic"
     shapes = doc["extensions"]["OMI_physics_shape"]["shapes"]
     children = [doc["nodes"][i] for i in root["children"]]
-    assert len(children) == len(parts) == len(shapes) == len(doc["meshes"])
-    for index, node in zip(root["children"], children):
+    colliders = [n for n in children if "KHR_physics_rigid_bodies" in n.get("extensions", {})]
+    assert len(colliders) == len(parts) == len(shapes)
+    for node in colliders:
+        assert "mesh" not in node and node["name"].startswith("chair_part")
         geometry = node["extensions"]["KHR_physics_rigid_bodies"]["collider"]["geometry"]
-        assert geometry == {"node": index, "convexHull": True}
+        hull = doc["nodes"][geometry["node"]]
+        assert geometry["convexHull"] is True and hull["name"] == node["name"] + "_hull"
+        assert geometry["node"] not in root["children"]  # outside the scene: not rendered
         shape = shapes[node["extensions"]["OMI_physics_body"]["collider"]["shape"]]
-        assert shape == {"type": "convex", "convex": {"mesh": node["mesh"]}}
-        assert node["name"].startswith("chair_part")
+        assert shape == {"type": "convex", "convex": {"mesh": hull["mesh"]}}
+    # what a viewer draws is the visual alone: the union of the parts, one mesh with a material
+    drawn = [n for n in children if "mesh" in n]
+    assert [n["name"] for n in drawn] == ["chair_visual"]
+    assert doc["meshes"][drawn[0]["mesh"]]["primitives"][0]["material"] == 0
+    union = trimesh.util.concatenate(parts)
+    scene = trimesh.load(str(plain), force="scene")
+    assert [scene.graph[n][1] for n in scene.graph.nodes_geometry] == ["chair_visual"]
+    assert scene.geometry["chair_visual"].area < union.area  # shared faces are gone
 
 
 def test_ucx_names_and_render_node(glbs):
@@ -131,12 +150,39 @@ def test_ucx_names_and_render_node(glbs):
 def test_trimesh_reloads_the_same_parts(glbs):
     parts, plain, _ = glbs
     scene = trimesh.load(str(plain), force="scene")
-    assert len(scene.geometry) == len(parts)
-    np.testing.assert_allclose(sorted(g.volume for g in scene.geometry.values()),
-                               sorted(p.volume for p in parts), rtol=1e-5)
+    hulls = [g for name, g in scene.geometry.items() if name.startswith("chair_part")]
+    assert len(hulls) == len(parts) and len(scene.geometry) == len(parts) + 1  # + the visual
+    np.testing.assert_allclose(sorted(g.volume for g in hulls), sorted(p.volume for p in parts), rtol=1e-5)
     back = read_parts(plain)  # glTF is Y-up; read_parts restores Z-up
     assert len(back) == len(parts)
     for got, want in zip(back, parts):
         hull = trimesh.convex.convex_hull(want.vertices)
         np.testing.assert_allclose(got.bounds, hull.bounds, atol=1e-6)
         assert got.volume == pytest.approx(hull.volume, rel=1e-5)
+
+
+TRAY = Path(pybullet_data.getDataPath()) / "tray" / "tray_textured.obj"  # 5 objects, one JPEG texture
+
+
+@pytest.mark.skipif(not TRAY.is_file(), reason="pybullet_data has no textured tray")
+def test_a_textured_visual_keeps_its_texture_and_passes_the_validator(tmp_path):
+    parts = _parts("l_bracket")
+    glb = write_gltf(parts, tmp_path, "tray", ExportOptions(visual=TRAY))["gltf"]
+    doc = read_glb_json(glb.read_bytes())
+    assert len(doc["images"]) == 1 and doc["images"][0]["mimeType"] == "image/png"  # shared by 5 pieces
+    assert [m["pbrMetallicRoughness"]["baseColorTexture"]["index"] for m in doc["materials"]] == [0] * 5
+    scene = trimesh.load(str(glb), force="scene")
+    drawn = [scene.geometry[scene.graph[n][1]] for n in sorted(scene.graph.nodes_geometry)]  # tray_visual00..04
+    source = trimesh.load(str(TRAY), force="mesh")
+    assert len(drawn) == 5 and all(g.visual.material.baseColorTexture is not None for g in drawn)
+    assert drawn[0].visual.material.baseColorTexture.size == source.visual.material.image.size
+    # the texture coordinates come back as they went in (glTF's origin is top left, OBJ's bottom left)
+    pieces = load_visual(TRAY)
+    np.testing.assert_allclose(drawn[0].visual.uv, pieces[0].uv, atol=1e-6)
+    assert len(read_parts(glb)) == len(parts)
+    node = shutil.which("node")
+    if node is None or not VALIDATOR.is_dir():
+        pytest.skip("node or gltf-validator missing")
+    run = subprocess.run([node, "-e", VALIDATE_JS, str(VALIDATOR), str(glb)], capture_output=True, text=True, timeout=120)
+    (issues,) = json.loads(run.stdout)
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]

@@ -297,7 +297,7 @@ BAD_EXPORT_OPTIONS = [
     (["--mass", "-1"], "--mass"), (["--friction", "nan", "0", "0"], "--friction"),
     (["--friction", "1", "inf", "0"], "--friction"), (["--friction", "-1", "0", "0"], "--friction"),
     (["--margin", "nan"], "--margin"), (["--margin", "-0.1"], "--margin"),
-    (["--maxhullvert", "2"], "--maxhullvert"), (["--maxhullvert", "-5"], "--maxhullvert"),
+    (["--max-hull-vertices", "2"], "--max-hull-vertices"), (["--max-hull-vertices", "-5"], "--max-hull-vertices"),
 ]
 
 
@@ -315,7 +315,7 @@ def test_export_refuses_every_bad_number_before_reading_or_writing(tmp_path, cap
 
 @pytest.mark.parametrize("field,value", [("density", float("inf")), ("mass", float("nan")), ("margin", -1.0),
                                          ("friction", (float("nan"), 0.0, 0.0)), ("friction", (1.0, 0.0)),
-                                         ("maxhullvert", 3), ("maxhullvert", 4.5), ("condim", 2),
+                                         ("max_hull_vertices", 3), ("max_hull_vertices", 4.5), ("condim", 2),
                                          ("drop_height", float("inf"))])
 def test_export_options_refuse_bad_numbers_in_the_api(field, value):
     with pytest.raises(PolysimError, match=field.split("_")[0]) as caught:
@@ -420,7 +420,7 @@ def _set(path: list, value):
 def _omi_only(shape):
     def edit(doc):
         for node in doc["nodes"][1:]:
-            node["extensions"].pop("KHR_physics_rigid_bodies")
+            node.get("extensions", {}).pop("KHR_physics_rigid_bodies", None)
         doc["nodes"][1]["extensions"]["OMI_physics_body"]["collider"]["shape"] = shape
     return edit
 
@@ -428,7 +428,7 @@ def _omi_only(shape):
 GEOMETRY = ["nodes", 1, "extensions", "KHR_physics_rigid_bodies", "collider", "geometry", "node"]
 CRAFTED_GLB = {
     "node_abc": (_set(GEOMETRY, "abc"), "collider geometry node 'abc' is not an index"),
-    "node_99": (_set(GEOMETRY, 99), "collider geometry node 99 is not an index from 0 to 2"),
+    "node_99": (_set(GEOMETRY, 99), "collider geometry node 99 is not an index from 0 to 5"),
     "node_-1": (_set(GEOMETRY, -1), "collider geometry node -1 is not an index"),
     "node_true": (_set(GEOMETRY, True), "collider geometry node True"),
     "extensions_list": (_set(["extensions"], []), "'extensions' is a list, not a JSON object"),
