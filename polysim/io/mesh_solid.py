@@ -45,7 +45,7 @@ class SolidConfig:
     max_cells: int = 1_500_000
     surface_density: float = 1.0
     max_surface: int = 40_000
-    max_faces: int = 100_000
+    max_faces: int = 20_000
     plane_angle: float = 1.0
     plane_offset: float = 2e-4
     min_plane_area: float = 0.002
@@ -153,6 +153,19 @@ def clean_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.
     return verts, tri[keep]
 
 
+def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices merged per grid cell of edge ``cell`` (their mean), triangles that collapse dropped:
+    a linear-time first reduction of huge meshes; no vertex moves more than a cell diagonal."""
+    key = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    count = np.bincount(group)
+    merged = np.column_stack([np.bincount(group, vertices[:, k]) for k in range(3)]) / count[:, None]
+    tri = group[faces]
+    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    return merged, tri[keep]
+
+
 def reduce_mesh(vertices: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse to about ``target`` triangles, keeping boundaries and sharp edges
     (quadrics weighted to preserve planes and normals)."""
@@ -225,8 +238,11 @@ def mesh_solid(mesh: RawMesh, name: str | Path = "mesh", config: SolidConfig | N
     if len(faces) == 0:
         raise fail(name, "the mesh has no triangle of non-zero area")
     info = {"faces_read": int(len(mesh.faces)), "reduced": False}
-    if len(faces) > config.max_faces:
-        vertices, faces = clean_mesh(*reduce_mesh(vertices, faces, config.max_faces))
+    if len(faces) > config.max_faces:  # cells of half the grid's edge first, then quadrics keep the sharp edges
+        cell = 0.5 * float(np.linalg.norm(np.ptp(vertices, axis=0))) / config.resolution
+        vertices, faces = clean_mesh(*cluster_vertices(vertices, faces, cell))
+        if len(faces) > config.max_faces:
+            vertices, faces = clean_mesh(*reduce_mesh(vertices, faces, config.max_faces))
         info["reduced"] = True
     info["faces_used"] = int(len(faces))
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
