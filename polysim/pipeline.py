@@ -125,8 +125,10 @@ class Reconstruction:
 
 
 # ---------------------------------------------------------------------- stages
-def load_input(cloud_or_path: PointCloud | str | os.PathLike, normals: NormalConfig = NormalConfig()) -> PointCloud:
-    """A PointCloud with outward normals from a cloud, or from any file polysim reads.
+def load_input(cloud_or_path: PointCloud | str | os.PathLike, normals: NormalConfig = NormalConfig(),
+               estimate_missing: bool = True) -> PointCloud:
+    """A PointCloud with outward normals from a cloud, or from any file polysim reads (normals the
+    input lacks stay None unless ``estimate_missing``).
 
     Files go through ``polysim.io.load``; in-memory clouds through ``polysim.io.prepare_cloud``, the
     same checks (finite, not coincident, collinear or flat) and the same normals policy (inward or
@@ -136,10 +138,10 @@ def load_input(cloud_or_path: PointCloud | str | os.PathLike, normals: NormalCon
     if isinstance(cloud_or_path, PointCloud):
         if len(cloud_or_path) < 10:
             raise PolysimError(f"{cloud_or_path.name}: {len(cloud_or_path)} points are too few to reconstruct")
-        return io.prepare_cloud(cloud_or_path, config=normals)
+        return io.prepare_cloud(cloud_or_path, config=normals, estimate_missing=estimate_missing)
     if not isinstance(cloud_or_path, (str, os.PathLike)):
         raise PolysimError(f"reconstruct: expected a PointCloud or a path, got {type(cloud_or_path).__name__}")
-    cloud = io.load(cloud_or_path, config=normals)
+    cloud = io.load(cloud_or_path, config=normals, estimate_missing=estimate_missing)
     if len(cloud) < 10:
         raise PolysimError(f"{cloud.name}: {len(cloud)} points are too few to reconstruct")
     return cloud
@@ -192,7 +194,10 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     solver = SOLVERS[config.solver]
     rng = np.random.default_rng(seed if solver.seeded else 0)
     with progress.stage("load"):
-        given = load_input(cloud_or_path, config.normals)
+        given = load_input(cloud_or_path, config.normals, estimate_missing=False)
+        thinned = config.max_points is not None and len(given) > config.max_points
+        if given.normals is None and not thinned:
+            given = io.prepare_cloud(given, config=config.normals)
         # Every stage works on the cloud centred and scaled to a unit diagonal, so results do not
         # depend on units or position (×1e12, an offset of 1e12); parts are mapped back at the end.
         cloud, centre, scale = unit_frame(given)
@@ -203,6 +208,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             cloud, sampled = downsample(cloud, config.max_points, rng, config.downsample)
         progress.message(f"downsampled {sampled['input_points']} -> {sampled['output_points']} points "
                          f"(voxel {sampled['cell_fraction']:.2g} of the diagonal; max_points {config.max_points})")
+    if cloud.normals is None:  # estimated at the density the stages work at: on a dense noisy cloud a
+        with progress.stage("normals"):  # point's k neighbours span less than the noise
+            cloud = io.prepare_cloud(cloud, config=config.normals)
     diagonal = cloud.diagonal
     with progress.stage("planes"):
         planes = extract_planes(cloud, config.planes, random_state=rng)
@@ -259,7 +267,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     else:
         out_cloud = dataclasses.replace(cloud, points=cloud.points * scale + centre,
                                         plane_equations=planes_from_unit_frame(cloud.plane_equations, centre, scale),
-                                        meta=given.meta)
+                                        meta={**given.meta, "normals": cloud.meta.get("normals")})
     return Reconstruction(
         polytopes=[_part_back(p, centre, scale) for p in parts],
         planes=dataclasses.replace(planes, equations=planes_from_unit_frame(planes.equations, centre, scale)),

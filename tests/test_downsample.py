@@ -123,3 +123,21 @@ def test_scaling_and_moving_change_nothing(bracket, scale, offset):
     err = np.abs((out.points - offset) / scale - ref.points).max()
     assert err < 1e-6 * bracket.diagonal
     assert np.array_equal(out.plane_labels, ref.plane_labels)
+
+
+@pytest.mark.slow
+def test_missing_normals_are_estimated_after_thinning_a_dense_noisy_cloud():
+    """On a dense cloud a point's 16 neighbours span less than the noise, so normals estimated
+    before thinning are noise; estimated on the thinned cloud they see the surface."""
+    from polysim.config import Config
+    from polysim.evaluation.metrics import volume_iou
+    from polysim.pipeline import reconstruct
+
+    solid = get_solid("l_bracket")
+    sample = sample_surface(solid, 150_000, noise=0.008, outliers=0.0, random_state=3)
+    rec = reconstruct(PointCloud(sample.points, None, name="dense"), Config(max_points=15_000), seed=0)
+    assert rec.info["downsample"]["downsampled"] and rec.cloud.meta["normals"] == "estimated"
+    assert len(rec.cloud.points) == len(rec.cloud.normals) == rec.info["downsample"]["output_points"]
+    assert "normals" in rec.timings  # the stage ran on the thinned cloud
+    iou = volume_iou([p.mesh() for p in rec.polytopes], list(solid.parts))
+    assert len(rec.polytopes) == 2 and iou >= 0.85, (len(rec.polytopes), iou)

@@ -72,6 +72,7 @@ def load(
     normals: str = "auto",
     k: int = 16,
     config: NormalConfig | None = None,
+    estimate_missing: bool = True,
 ) -> PointCloud:
     """Read a point cloud or mesh file into a ``PointCloud`` named after the file stem.
 
@@ -82,6 +83,8 @@ def load(
         normals: normals policy, one of ``NORMAL_MODES`` (see the module docstring).
         k: neighbours for normal estimation and orientation (count).
         config: every setting of normal estimation and orientation (default ``NormalConfig(k=k)``).
+        estimate_missing: estimate normals the file lacks; when False they stay None (a caller that
+            thins the cloud first estimates them at the density it works at).
     Raises:
         PolysimError: for every bad input, with a one-line message naming the file and the problem.
     """
@@ -95,7 +98,8 @@ def load(
         raw = _sample(path, raw, n_samples, random_state, meta)
         mode = "keep" if normals == "auto" else normals  # the (volume-oriented) winding is trusted
     points, file_normals, labels = _valid_rows(path, raw)
-    oriented, how = _normals(points, file_normals, mode, config or NormalConfig(k=k))
+    defer = not estimate_missing and raw.plane_params is None  # plane groups are oriented by the normals
+    oriented, how = _normals(points, file_normals, mode, config or NormalConfig(k=k), defer)
     meta["normals"] = how
     equations = None
     if raw.plane_params is not None:
@@ -105,18 +109,18 @@ def load(
 
 
 def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16,
-                  config: NormalConfig | None = None) -> PointCloud:
+                  config: NormalConfig | None = None, estimate_missing: bool = True) -> PointCloud:
     """An in-memory cloud checked and oriented exactly as ``load`` treats a file's points.
 
     The same checks (finite rows, at least 4 points, not coincident, collinear or flat) and the same
     normals policy (``normals=``, see the module docstring): a cloud whose normals point inward or
     have random signs comes back oriented outward, one without normals gets estimated ones.
-    ``meta["normals"]`` records what was done.
+    ``meta["normals"]`` records what was done; ``estimate_missing`` as in :func:`load`.
     """
     if normals not in NORMAL_MODES:
         raise PolysimError(f"{cloud.name}: unknown normals mode {normals!r}; valid: {', '.join(NORMAL_MODES)}")
     points, file_normals, labels = _valid_rows(cloud.name, RawCloud(cloud.points, cloud.normals, cloud.plane_labels))
-    oriented, how = _normals(points, file_normals, normals, config or NormalConfig(k=k))
+    oriented, how = _normals(points, file_normals, normals, config or NormalConfig(k=k), not estimate_missing)
     return PointCloud(points, oriented, labels, cloud.plane_equations, cloud.name, {**cloud.meta, "normals": how})
 
 
@@ -255,11 +259,14 @@ def first_of_duplicates(points: np.ndarray) -> np.ndarray | None:
 
 
 def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
-             config: NormalConfig) -> tuple[np.ndarray, str]:
-    """Unit outward normals per the policy in the module docstring, and what was done."""
+             config: NormalConfig, defer: bool = False) -> tuple[np.ndarray | None, str]:
+    """Unit outward normals per the policy in the module docstring, and what was done; None for
+    missing normals when ``defer``."""
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals
+    if unit is None and defer:
+        return None, "missing"
     ignored = unit is not None and mode in ("auto", "orient") and normals_ignore_geometry(points, unit, config.k)
     if unit is None or mode == "estimate" or ignored:
         estimated = estimate_normals(points, k=config.k, chunk=config.chunk)
