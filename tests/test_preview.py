@@ -85,3 +85,53 @@ def test_matplotlib_fallback_draws_the_same_layout(monkeypatch):
     image, how = render_image(*_scene(), size=120)
     assert how == "matplotlib" and image.ndim == 3 and image.shape[1] > image.shape[0]
     assert np.mean(np.ptp(image.astype(int), axis=2) > 60) > 0.01  # coloured parts
+
+
+def _two_boxes():
+    import trimesh
+
+    return [trimesh.creation.box(bounds=[[0, 0, 0], [2, 1, 1]]), trimesh.creation.box(bounds=[[1, 0, 0], [3, 1, 1]])]
+
+
+def test_parts_are_drawn_as_their_union_so_shared_faces_do_not_fight():
+    from polysim.evaluation.preview import surfaces
+
+    drawn = surfaces(_two_boxes())
+    assert sorted(part for _, _, part in drawn) == [0, 1]
+
+    def area(vertices, faces):
+        tri = vertices[faces]
+        return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+    total = sum(area(v, f).sum() for v, f, _ in drawn)
+    assert total == pytest.approx(14.0)  # the 3 x 1 x 1 union's surface; the parts' own sum to 20
+    # the top face (z = 1) is covered once: 3 square units, though both boxes have a top over x in [1, 2]
+    top = 0.0
+    for v, f, _ in drawn:
+        on_top = np.all(np.isclose(v[f][..., 2], 1.0), axis=1)
+        top += area(v, f)[on_top].sum()
+    assert top == pytest.approx(3.0)
+
+
+def test_a_part_that_is_not_closed_is_drawn_as_it_is():
+    import trimesh
+
+    from polysim.evaluation.preview import surfaces
+
+    box = trimesh.creation.box()
+    opened = trimesh.Trimesh(box.vertices, box.faces[:-2], process=False)
+    drawn = surfaces([box, opened])
+    assert [len(f) for _, f, _ in drawn] == [12, 10]
+
+
+def test_a_warm_process_renders_each_scene_the_same_whatever_it_drew_before():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco  # noqa: F401
+
+    points, meshes = _scene()
+    first, how = render_image(points, meshes, size=96)
+    other, _ = render_image(points[::2] + 5.0, _two_boxes(), size=64, views=((10.0, -10.0),))
+    again, _ = render_image(points, meshes, size=96)
+    assert how == ("mujoco" if mujoco_backend() == "egl" else "mujoco-child")
+    assert first.shape == (192, 288, 3) and other.shape == (128, 64, 3)
+    assert np.array_equal(first, again)

@@ -46,43 +46,97 @@ def _subsample(points: np.ndarray, count: int) -> np.ndarray:
     return points[::step]
 
 
-def _octahedra(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """One small octahedron per point, as a single mesh (vertices, faces): points drawn in one geom."""
-    corners = np.vstack([np.eye(3), -np.eye(3)]) * radius
-    tris = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2], [4, 0, 2], [1, 0, 5], [3, 1, 5], [4, 3, 5], [0, 4, 5]])
+def _tetrahedra(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """One small tetrahedron per point (corners 1.2 ``radius`` from it, so it looks about as big as
+    a ball of that radius), as a single mesh (vertices, faces): points drawn in one geom, with the fewest triangles a closed marker can have
+    (the scene's cost grows with them)."""
+    corners = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], np.float64) * (1.2 * radius / np.sqrt(3.0))
+    tris = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
     verts = (points[:, None, :] + corners[None]).reshape(-1, 3)
-    faces = (tris[None] + 6 * np.arange(len(points))[:, None, None]).reshape(-1, 3)
+    faces = (tris[None] + 4 * np.arange(len(points))[:, None, None]).reshape(-1, 3)
     return verts, faces
 
 
-def _mesh_xml(name: str, vertices: np.ndarray, faces: np.ndarray) -> str:
-    v = " ".join(f"{x:.7g}" for x in np.asarray(vertices).ravel())
-    f = " ".join(str(int(x)) for x in np.asarray(faces).ravel())
-    return f'<mesh name="{name}" vertex="{v}" face="{f}"/>'
+def surfaces(meshes: Sequence) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """What the preview draws of the parts: (vertices, faces, part index) per part, the boundary of
+    their union with each triangle kept by the part it came from. Faces the parts share, inside the
+    union or coincident on its surface, are drawn once, so no two coloured faces fight for the same
+    pixels; the parts as they are when the union cannot be made (a part not closed)."""
+    import manifold3d
+
+    from polysim.errors import PolysimError
+    from polysim.geometry.polytope import to_manifold
+
+    given = [(np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64), i) for i, m in enumerate(meshes)]
+    try:
+        solids = [to_manifold(m).as_original() for m in meshes]
+        union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).to_mesh64()
+    except (PolysimError, manifold3d.ManifoldError, ValueError):
+        return given
+    owner = {s.original_id(): i for i, s in enumerate(solids) if s.original_id() >= 0}
+    verts = np.asarray(union.vert_properties, np.float64)[:, :3]
+    tris = np.asarray(union.tri_verts, np.int64).reshape(-1, 3)
+    starts = np.asarray(union.run_index, np.int64) // 3
+    ids = np.asarray(union.run_original_id, np.int64)
+    if len(tris) == 0 or any(int(i) not in owner for i in ids):
+        return given
+    part = np.repeat([owner[int(i)] for i in ids], np.diff(starts))
+    out = []
+    for i in range(len(meshes)):
+        faces = tris[part == i]
+        if len(faces):
+            used, local = np.unique(faces, return_inverse=True)
+            out.append((verts[used], local.reshape(-1, 3), i))
+    return out
 
 
-def _mjcf(points: np.ndarray, meshes: Sequence, size: int, diag: float, bins: np.ndarray | None = None) -> str:
-    """Scene: group 1 = points (large; coloured by ``bins`` when given), group 2 = parts, group 3 =
-    points (small, faint)."""
-    assets, geoms = [], []
-    for i, m in enumerate(meshes):
-        assets.append(_mesh_xml(f"part{i}", m.vertices, m.faces))
-        r, g, b = PALETTE[i % len(PALETTE)]
-        geoms.append(f'<geom type="mesh" mesh="part{i}" group="2" rgba="{r} {g} {b} 1"/>')
-    sets = [("big", points, 0.005, 1, "0.15 0.15 0.15 1"), ("small", points, 0.0025, 3, "0.1 0.1 0.1 0.6")]
+#: The process's offscreen GL context, made on first use and kept: making one is the slow part of
+#: a preview, and a long-lived worker draws many. MuJoCo draws into its own framebuffer, so the
+#: context's size does not matter.
+_GL_CONTEXT: list = []
+
+
+def _gl_context(mujoco):
+    if not _GL_CONTEXT:
+        import atexit
+
+        context = mujoco.GLContext(16, 16)
+        _GL_CONTEXT.append(context)
+        atexit.register(context.free)
+    _GL_CONTEXT[0].make_current()
+    return _GL_CONTEXT[0]
+
+
+def _model(mujoco, points: np.ndarray, meshes: Sequence, width: int, height: int, diag: float,
+           bins: np.ndarray | None = None):
+    """Scene: group 1 = points (large; coloured by ``bins`` when given), group 2 = parts (their
+    :func:`surfaces`), group 3 = points (small, faint). Built as an ``MjSpec`` from the arrays."""
+    spec = mujoco.MjSpec()
+    spec.compiler.boundmass, spec.compiler.boundinertia = 1e-6, 1e-9
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = width, height
+    spec.visual.quality.shadowsize = 0
+    spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    spec.visual.headlight.specular = [0.1, 0.1, 0.1]
+    spec.add_texture(type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+                     rgb1=[1, 1, 1], rgb2=[1, 1, 1], width=8, height=8)
+
+    def add(name, vertices, faces, group, rgba):
+        spec.add_mesh(name=name, uservert=np.asarray(vertices, np.float64).ravel().tolist(),
+                      userface=np.asarray(faces, np.int64).ravel().tolist(),
+                      inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)  # parts' surfaces may be open
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, group=group, rgba=rgba,
+                                contype=0, conaffinity=0)
+
+    for k, (vertices, faces, part) in enumerate(surfaces(meshes)):
+        add(f"part{k}", vertices, faces, 2, [*PALETTE[part % len(PALETTE)], 1.0])
+    sets = [("big", points, 0.005, 1, [0.15, 0.15, 0.15, 1.0]), ("small", points, 0.0025, 3, [0.1, 0.1, 0.1, 0.6])]
     if bins is not None:
-        sets[:1] = [(f"big{k}", points[bins == k], 0.005, 1, "{} {} {} 1".format(*DISTANCE_COLOURS[k]))
+        sets[:1] = [(f"big{k}", points[bins == k], 0.005, 1, [*DISTANCE_COLOURS[k], 1.0])
                     for k in range(len(DISTANCE_COLOURS)) if np.any(bins == k)]
     for name, pts, radius, group, rgba in sets:
-        assets.append(_mesh_xml(f"points_{name}", *_octahedra(pts, radius * diag)))
-        geoms.append(f'<geom type="mesh" mesh="points_{name}" group="{group}" rgba="{rgba}"/>')
-    return (
-        '<mujoco><compiler boundmass="1e-6" boundinertia="1e-9"/>'
-        '<visual><global offwidth="{s}" offheight="{s}"/><quality shadowsize="0"/>'
-        '<headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6" specular="0.1 0.1 0.1"/></visual>'
-        '<asset><texture type="skybox" builtin="flat" rgb1="1 1 1" rgb2="1 1 1" width="8" height="8"/>'
-        "{a}</asset><worldbody>{g}</worldbody></mujoco>"
-    ).format(s=size, a="".join(assets), g="".join(geoms))
+        add(f"points_{name}", *_tetrahedra(pts, radius * diag), group, rgba)
+    return spec.compile()
 
 
 def mujoco_backend() -> str:
@@ -102,31 +156,38 @@ CHILD_TIMEOUT = 120.0
 
 
 def _render_mujoco(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray:
+    """Every panel drawn into one framebuffer (a viewport each) and read back once."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
     lo, hi = points.min(axis=0), points.max(axis=0)
     centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
     shown = None if bins is None else _subsample(bins, MAX_POINTS)
-    model = mujoco.MjModel.from_xml_string(_mjcf(_subsample(points, MAX_POINTS), meshes, size, diag, shown))
+    rows = ((1,), (2, 3))
+    width, height = size * len(views), size * len(rows)
+    model = _model(mujoco, _subsample(points, MAX_POINTS), meshes, width, height, diag, shown)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    renderer = mujoco.Renderer(model, size, size)
-    cam = mujoco.MjvCamera()
-    cam.lookat[:] = centre
-    cam.distance = 1.25 * diag
-    option = mujoco.MjvOption()
-    rows = []
-    for groups in ((1,), (2, 3)):
-        option.geomgroup[:] = [1 if g in groups else 0 for g in range(len(option.geomgroup))]
-        panels = []
-        for az, el in views:
-            cam.azimuth, cam.elevation = az, el
-            renderer.update_scene(data, camera=cam, scene_option=option)
-            panels.append(renderer.render().copy())
-        rows.append(np.concatenate(panels, axis=1))
-    renderer.close()
-    return np.concatenate(rows, axis=0)
+    _gl_context(mujoco)
+    context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50.value)
+    try:
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, context)
+        scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 8)
+        cam = mujoco.MjvCamera()
+        cam.lookat[:] = centre
+        cam.distance = 1.25 * diag
+        option = mujoco.MjvOption()
+        for r, groups in enumerate(rows):
+            option.geomgroup[:] = [1 if g in groups else 0 for g in range(len(option.geomgroup))]
+            for c, (az, el) in enumerate(views):
+                cam.azimuth, cam.elevation = az, el
+                mujoco.mjv_updateScene(model, data, option, None, cam, mujoco.mjtCatBit.mjCAT_ALL.value, scene)
+                mujoco.mjr_render(mujoco.MjrRect(c * size, (len(rows) - 1 - r) * size, size, size), scene, context)
+        image = np.empty((height, width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(image, None, mujoco.MjrRect(0, 0, width, height), context)
+    finally:
+        context.free()
+    return np.flipud(image).copy()
 
 
 def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views, bins: np.ndarray | None = None) -> np.ndarray:
@@ -139,15 +200,16 @@ def _render_matplotlib(points: np.ndarray, meshes: Sequence, size: int, views, b
     pts = _subsample(points, MAX_POINTS)
     colour = "k" if bins is None else DISTANCE_COLOURS[_subsample(bins, MAX_POINTS)]
     lo, hi = points.min(axis=0), points.max(axis=0)
+    drawn = surfaces(meshes)
     fig = plt.figure(figsize=(3 * len(views), 6), dpi=size / 3)
     for row in range(2):
         for j, (az, el) in enumerate(views):
             ax = fig.add_subplot(2, len(views), row * len(views) + j + 1, projection="3d")
             ax.scatter(*pts.T, s=0.5, c=colour if row == 0 else "k", alpha=1.0 if row == 0 else 0.3)
             if row == 1:
-                for i, m in enumerate(meshes):
-                    tri = np.asarray(m.vertices)[np.asarray(m.faces)]
-                    ax.add_collection3d(Poly3DCollection(tri, facecolor=PALETTE[i % len(PALETTE)], alpha=0.8))
+                for vertices, faces, part in drawn:
+                    ax.add_collection3d(Poly3DCollection(vertices[faces], facecolor=PALETTE[part % len(PALETTE)],
+                                                         alpha=0.8))
             ax.set_xlim(lo[0], hi[0])
             ax.set_ylim(lo[1], hi[1])
             ax.set_zlim(lo[2], hi[2])
