@@ -2,8 +2,12 @@
 against the first run, and the per-item cost of a whole run (assets, preview, check) against the
 reconstruction alone in a warm worker.
 
-    /work/venv/bin/python benchmarks/bench_batch.py            # small set, ~3-5 min on 2 busy cores
-    /work/venv/bin/python benchmarks/bench_batch.py --quick    # 3 items, per-item cost on one solid
+    python -m benchmarks.bench_batch            # small set, ~3-5 min on 2 busy cores
+    python -m benchmarks.bench_batch --quick    # 3 items, per-item cost on one solid
+
+(from the repository root with ``PYTHONPATH=$PWD``). Wall-clock and CPU ratios are both recorded:
+other users of a shared machine stretch the wall clock, the CPU time of this process (renderer
+threads included) much less.
 
 Writes benchmarks/results/batch.md and batch.json.
 """
@@ -19,13 +23,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import pybullet_data
+
+from polysim.batch import BatchOptions, run_batch
+from polysim.commands.reconstruct import ReconstructOptions
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-import pybullet_data  # noqa: E402
-
-from polysim.batch import BatchOptions, run_batch  # noqa: E402
-from polysim.commands.reconstruct import ReconstructOptions  # noqa: E402
 
 DATA = Path(os.environ.get("POLYSIM_SHARED_DATA", REPO.parent / "shared" / "data"))
 RESULTS = REPO / "benchmarks" / "results"
@@ -58,14 +61,16 @@ def per_item_cost(solids, repeats: int = 2) -> list[dict]:
             run_item(path, name, options, Path(tmp), f"warm-{name}")  # first call: lazy imports, caches
             alone, whole = [], []
             for i in range(repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 reconstruct(path, build_config(options), seed=0)
-                alone.append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
+                alone.append((time.perf_counter() - t0, time.process_time() - c0))
+                t0, c0 = time.perf_counter(), time.process_time()
                 run_item(path, name, options, Path(tmp), f"{name}-{i}")
-                whole.append(time.perf_counter() - t0)
-            rows.append({"solid": name, "reconstruct_s": min(alone), "whole_s": min(whole),
-                         "ratio": min(whole) / min(alone)})
+                whole.append((time.perf_counter() - t0, time.process_time() - c0))
+            (wall_a, cpu_a), (wall_w, cpu_w) = min(alone), min(whole)
+            rows.append({"solid": name, "reconstruct_s": wall_a, "whole_s": wall_w, "ratio": wall_w / wall_a,
+                         "reconstruct_cpu_s": cpu_a, "whole_cpu_s": cpu_w, "cpu_ratio": cpu_w / cpu_a,
+                         "load": os.getloadavg()[0]})
     return rows
 
 
@@ -86,6 +91,7 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="3 items, one solid")
     args = parser.parse_args()
     inputs = [p for p in SET if p.is_file()][: 3 if args.quick else None]
+    load = [os.getloadavg()[0]]
     RESULTS.mkdir(parents=True, exist_ok=True)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -93,19 +99,26 @@ def main() -> int:
             runs.append(throughput(inputs, jobs, Path(tmp) / f"jobs{jobs}"))
             print(json.dumps(runs[-1]), flush=True)
         shutil.rmtree(tmp, ignore_errors=True)
+    load.append(os.getloadavg()[0])
     cost = per_item_cost(SOLIDS[:1] if args.quick else SOLIDS)
+    load.append(os.getloadavg()[0])
     for row in cost:
         print(json.dumps(row), flush=True)
     lines = ["# batch benchmark", "", f"inputs: {', '.join(p.name for p in inputs)}", "",
+             "load average (1 min) at the start, after the throughput runs, at the end: "
+             + ", ".join(f"{x:.1f}" for x in load) + f" ({os.cpu_count()} cores)", "",
              "| workers | items | done | first run s | items/min | rerun s | rerun / first | all hits |",
              "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['jobs']} | {r['items']} | {r['done']} | {r['first_s']:.1f} | {r['items_per_min']:.1f} | "
               f"{r['rerun_s']:.2f} | {r['rerun_ratio']:.3f} | {r['all_hits']} |" for r in runs]
     lines += ["", "per-item cost in a warm worker (30k points, 0.3% noise, 1% outliers; best of 2):", "",
-              "| solid | reconstruct s | whole run s | ratio |", "|---|---|---|---|"]
-    lines += [f"| {r['solid']} | {r['reconstruct_s']:.2f} | {r['whole_s']:.2f} | {r['ratio']:.2f} |" for r in cost]
+              "| solid | reconstruct s | whole run s | ratio | reconstruct CPU s | whole run CPU s | CPU ratio | load |",
+              "|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['solid']} | {r['reconstruct_s']:.2f} | {r['whole_s']:.2f} | {r['ratio']:.2f} | "
+              f"{r['reconstruct_cpu_s']:.2f} | {r['whole_cpu_s']:.2f} | {r['cpu_ratio']:.2f} | {r['load']:.1f} |"
+              for r in cost]
     (RESULTS / "batch.md").write_text("\n".join(lines) + "\n")
-    (RESULTS / "batch.json").write_text(json.dumps({"throughput": runs, "per_item": cost}, indent=1) + "\n")
+    (RESULTS / "batch.json").write_text(json.dumps({"load": load, "throughput": runs, "per_item": cost}, indent=1) + "\n")
     print("\n".join(lines))
     return 0
 
