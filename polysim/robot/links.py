@@ -117,11 +117,13 @@ class LinkDecomposer:
 
     def _reconstruct(self, mesh: trimesh.Trimesh, name: str) -> tuple[list[trimesh.Trimesh], dict]:
         """The mesh's convex hull parts and the pipeline's fidelity of them against the mesh's
-        samples (``polysim.checks.fidelity``: ``mean``/``p95`` input -> parts, ``passed``, ``failures``)."""
+        samples (``polysim.checks.fidelity``: ``mean``/``p95`` input -> parts, ``passed``, ``failures``,
+        and ``reasons``: why each measure failed, ``polysim.robot.reasons``)."""
         from exporters.hulls import prepare_parts
         from polysim import io
         from polysim.commands.reconstruct import ReconstructOptions, build_config
         from polysim.pipeline import reconstruct
+        from polysim.robot.reasons import explain
 
         budget = self.budget
         config = build_config(ReconstructOptions(seed=budget.seed, solver=budget.solver, config=budget.config,
@@ -131,9 +133,10 @@ class LinkDecomposer:
             path = io.save_ply(Path(tmp) / f"{name}.ply", mesh.vertices, faces=mesh.faces)
             result = reconstruct(path, config, seed=budget.seed)
         fid = result.fidelity
+        reasons = [] if fid.passed else explain(result.meshes(), result.cloud.points, fid)
         return prepare_parts(result.meshes(), hull=True), {
             "mean": fid.input_to_parts.mean, "p95": fid.input_to_parts.p95, "passed": fid.passed,
-            "failures": list(fid.failures)}
+            "failures": list(fid.failures), "reasons": reasons}
 
 
 def relative_path(target: Path, start: Path) -> str:

@@ -65,9 +65,8 @@ class LinkRow:
         self.passed = mesh.fidelity["passed"] if self.passed is None else (self.passed and mesh.fidelity["passed"])
         if mesh.fidelity["failures"]:
             self.failures += mesh.fidelity["failures"]
-            first = mesh.fidelity["failures"][0].split(":")[0]
-            self.note = (self.note + "; " if self.note else "") + \
-                f"fidelity: {len(mesh.fidelity['failures'])} failure(s), first: {first}"
+            why = mesh.fidelity.get("reasons") or [f.split(":")[0] for f in mesh.fidelity["failures"]]
+            self.note = (self.note + "; " if self.note else "") + "; ".join(why)
 
 
 def write_part_meshes(mesh: MeshParts, outdir: Path) -> list[str]:
@@ -86,7 +85,7 @@ def write_part_meshes(mesh: MeshParts, outdir: Path) -> list[str]:
 def table(rows: Sequence[LinkRow], budget) -> str:
     """The per-link table as Markdown (fidelity: ``polysim.checks.fidelity`` of the parts against the
     link mesh's samples; mean / p95 input -> parts distance in % of the mesh diagonal, its verdict,
-    and what failed in the note)."""
+    and in the note each failed measure with its value, limit and why, ``polysim.robot.reasons``)."""
     lines = [f"budget per mesh: time limit "
              f"{'none' if budget.time_limit is None else f'{budget.time_limit:g} s'}, seed {budget.seed}", "",
              "| link | meshes | parts | fidelity mean % | p95 % | pass | time s | note |",
