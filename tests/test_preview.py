@@ -135,3 +135,19 @@ def test_a_warm_process_renders_each_scene_the_same_whatever_it_drew_before():
     assert how == ("mujoco" if mujoco_backend() == "egl" else "mujoco-child")
     assert first.shape == (192, 288, 3) and other.shape == (128, 64, 3)
     assert np.array_equal(first, again)
+
+
+def test_a_scene_mujoco_refuses_falls_back_once_and_the_next_preview_renders_in_process():
+    import trimesh
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco  # noqa: F401
+
+    points, meshes = _scene()
+    sliver = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
+    _, how = render_image(points, [sliver], size=64)
+    _, after = render_image(points, meshes, size=64)
+    if mujoco_backend() == "egl":
+        assert (how, after) == ("matplotlib", "mujoco")
+    else:  # the child refuses it too
+        assert (how, after) == ("matplotlib", "mujoco-child")

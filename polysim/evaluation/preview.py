@@ -48,8 +48,8 @@ def _subsample(points: np.ndarray, count: int) -> np.ndarray:
 
 def _tetrahedra(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """One small tetrahedron per point (corners 1.2 ``radius`` from it, so it looks about as big as
-    a ball of that radius), as a single mesh (vertices, faces): points drawn in one geom, with the fewest triangles a closed marker can have
-    (the scene's cost grows with them)."""
+    a ball of that radius), as a single mesh (vertices, faces): points drawn in one geom, with the
+    fewest triangles a closed marker can have (the scene's cost grows with them)."""
     corners = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], np.float64) * (1.2 * radius / np.sqrt(3.0))
     tris = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
     verts = (points[:, None, :] + corners[None]).reshape(-1, 3)
@@ -136,7 +136,14 @@ def _model(mujoco, points: np.ndarray, meshes: Sequence, width: int, height: int
                     for k in range(len(DISTANCE_COLOURS)) if np.any(bins == k)]
     for name, pts, radius, group, rgba in sets:
         add(f"points_{name}", *_tetrahedra(pts, radius * diag), group, rgba)
-    return spec.compile()
+    try:
+        return spec.compile()
+    except ValueError as exc:  # the scene, not the GL context: this process may still render others
+        raise SceneError(str(exc)) from exc
+
+
+class SceneError(Exception):
+    """MuJoCo refused the preview's scene (a degenerate part surface)."""
 
 
 def mujoco_backend() -> str:
@@ -255,6 +262,8 @@ def render_image(points: np.ndarray, meshes: Sequence, size: int = 360, views=VI
     if mujoco_backend() == "egl" and not _IN_PROCESS_FAILED:
         try:
             return _render_mujoco(pts, meshes, size, views, bins), "mujoco"
+        except SceneError:
+            return _render_matplotlib(pts, meshes, size, views, bins), "matplotlib"
         except Exception:  # no EGL device or driver: never try a second context in this process
             _IN_PROCESS_FAILED.append(True)
     image = render_in_child(pts, meshes, size, views, bins)
