@@ -37,8 +37,9 @@ OBJECTS = Path(pybullet_data.getDataPath())
 SET = [OBJECTS / "cube.obj", OBJECTS / "jenga" / "jenga.obj", OBJECTS / "domino" / "domino.obj",
        OBJECTS / "lego" / "lego.obj", DATA / "two_intersecting_boxes.ply", DATA / "PC93.xyz",
        DATA / "test_points.vg", DATA / "cube.pwn"]
-#: Per-item limit (seconds): a slow item is recorded as timed out instead of holding the run.
-TIMEOUT = 180.0
+#: Per-item limit (seconds): a stuck item is recorded as timed out instead of holding the run; generous,
+#: since a shared machine stretches every item (lego took over 180 s at load 20 on 2 cores).
+TIMEOUT = 900.0
 SOLIDS = ("l_bracket", "u_channel", "stairs")
 
 
