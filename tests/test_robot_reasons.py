@@ -41,6 +41,8 @@ def test_a_missing_feature_is_named_as_input_points_outside_every_part():
     reasons = explain(parts, cloud.points, fidelity)
     assert reasons and reasons[0].startswith("input->parts mean")
     assert "100% lie outside every part (features left out)" in reasons[0]
+    coverage = [r for r in reasons if r.startswith("coverage")]
+    assert coverage and "100% lie outside every part" in coverage[0]
 
 
 def test_the_table_note_gives_every_reason():

@@ -5,7 +5,7 @@ per-link table can say why next to the verdict.
   surface of the nearest *other* part. Within the fit tolerance, the sample is on a face between
   neighbouring parts with a hair-thin gap, inside the object (the measure counts such faces as
   surface). Beyond it, the parts bridge a concavity or an opening of the mesh.
-* input -> parts (mean, p95): the far input points are split into those outside every part (a
+* input -> parts (mean, p95) and coverage: the far (or uncovered) input points are split into those outside every part (a
   feature the parts leave out) and those buried inside one (a concavity the part fills, or faces
   of the mesh inside its own solid).
 """
@@ -39,15 +39,19 @@ def explain(parts: Sequence[trimesh.Trimesh], points: np.ndarray, fidelity: Fide
     fit, mean, p95, empty = limits(thresholds, fidelity.band)
     out = []
     to_parts = fidelity.distances
-    if to_parts is not None and (fidelity.input_to_parts.mean > mean or fidelity.input_to_parts.p95 > p95):
-        far = points[to_parts > p95]
+
+    def split(beyond: float) -> str:  # where the input points farther than ``beyond`` from the surface lie
+        far = points[to_parts > beyond]
         outside = float(np.mean(~union_inside(parts, far))) if len(far) else 0.0
+        return (f"of the {len(far)} input points beyond {beyond:.2%}, {outside:.0%} lie outside every part "
+                f"(features left out), {1 - outside:.0%} buried inside one (a concavity it fills, or mesh faces "
+                f"inside the solid)")
+
+    if to_parts is not None and (fidelity.input_to_parts.mean > mean or fidelity.input_to_parts.p95 > p95):
         what = (f"input->parts mean {fidelity.input_to_parts.mean:.2%} (> {mean:.2%})"
                 if fidelity.input_to_parts.mean > mean else
                 f"input->parts p95 {fidelity.input_to_parts.p95:.2%} (> {p95:.2%})")
-        out.append(f"{what}: of the {len(far)} input points beyond {p95:.2%}, {outside:.0%} lie outside every part "
-                   f"(features left out), {1 - outside:.0%} buried inside one (a concavity it fills, or mesh faces "
-                   f"inside the solid)")
+        out.append(f"{what}: {split(p95)}")
     if fidelity.parts_to_input.p95 > empty:
         samples = boundary_samples(parts, *_concatenated(parts), int(thresholds.surface_samples), diag)
         far = samples[cKDTree(points).query(samples)[0] / diag > empty]
@@ -58,7 +62,8 @@ def explain(parts: Sequence[trimesh.Trimesh], points: np.ndarray, fidelity: Fide
                    f"surface is faces between neighbouring parts a hair apart, inside the object{median}; "
                    f"{1 - between:.0%} bridges concavities or openings of the mesh")
     if fidelity.coverage < thresholds.min_coverage:
-        out.append(f"coverage {fidelity.coverage:.1%} (< {thresholds.min_coverage:.0%})")
+        out.append(f"coverage {fidelity.coverage:.1%} (< {thresholds.min_coverage:.0%})"
+                   + (f": {split(fit)}" if to_parts is not None else ""))
     if fidelity.mesh_iou is not None and fidelity.mesh_iou < thresholds.min_mesh_iou:
         out.append(f"mesh IoU {fidelity.mesh_iou:.3f} (< {thresholds.min_mesh_iou:g})")
     if fidelity.mesh_iou is None and fidelity.volume_iou < thresholds.min_volume_iou:
