@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -43,7 +44,7 @@ TIMEOUT = 900.0
 SOLIDS = ("l_bracket", "u_channel", "stairs")
 
 
-def per_item_cost(solids, repeats: int = 2) -> list[dict]:
+def per_item_cost(solids, repeats: int = 3) -> list[dict]:
     """A whole batch item (reconstruction, assets, preview, check, fidelity, cache commit) vs the
     reconstruction alone, both in this warmed-up process, on 30k-point solids."""
     from polysim.batch.work import run_item, warm_up
@@ -68,7 +69,7 @@ def per_item_cost(solids, repeats: int = 2) -> list[dict]:
                 t0, c0 = time.perf_counter(), time.process_time()
                 run_item(path, name, options, Path(tmp), f"{name}-{i}")
                 whole.append((time.perf_counter() - t0, time.process_time() - c0))
-            (wall_a, cpu_a), (wall_w, cpu_w) = min(alone), min(whole)
+            (wall_a, cpu_a), (wall_w, cpu_w) = ([statistics.median(t) for t in zip(*runs)] for runs in (alone, whole))
             rows.append({"solid": name, "reconstruct_s": wall_a, "whole_s": wall_w, "ratio": wall_w / wall_a,
                          "reconstruct_cpu_s": cpu_a, "whole_cpu_s": cpu_w, "cpu_ratio": cpu_w / cpu_a,
                          "load": os.getloadavg()[0]})
@@ -112,7 +113,7 @@ def main() -> int:
              "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['jobs']} | {r['items']} | {r['done']} | {r['first_s']:.1f} | {r['items_per_min']:.1f} | "
               f"{r['rerun_s']:.2f} | {r['rerun_ratio']:.3f} | {r['all_hits']} |" for r in runs]
-    lines += ["", "per-item cost in a warm worker (30k points, 0.3% noise, 1% outliers; best of 2):", "",
+    lines += ["", "per-item cost in a warm worker (30k points, 0.3% noise, 1% outliers; medians of 3):", "",
               "| solid | reconstruct s | whole run s | ratio | reconstruct CPU s | whole run CPU s | CPU ratio | load |",
               "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['solid']} | {r['reconstruct_s']:.2f} | {r['whole_s']:.2f} | {r['ratio']:.2f} | "
