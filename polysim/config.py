@@ -47,7 +47,8 @@ class Config:
         scope: what the solver is given: "object" (one problem with every plane; the clustering
             stage is skipped), "cluster" (one problem per weakly convex cluster, the paper) or
             "auto" (the object up to ``max_object_planes`` planes, clusters beyond); None takes the
-            solver's default (EA "object", exact "auto"). See :meth:`object_scope`.
+            solver's default ("object" for both; the exact solver splits a large object into boxes itself,
+            ``ExactConfig.leaf_planes``). See :meth:`object_scope`.
         max_object_planes: the plane count up to which ``scope="auto"`` solves the whole object.
         margin: the box every polytope is clipped to is the object's bounding box grown by this
             fraction of its diagonal.

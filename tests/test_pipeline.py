@@ -198,14 +198,15 @@ def test_the_scope_decides_whole_object_or_per_cluster():
     solid, cloud = scan("t_shape", seed=0, n=8000)
     exact = Config(solver="exact")
     assert Config().object_scope(100) and not Config(scope="cluster").object_scope(3)  # the EA: "object"
-    assert exact.object_scope(24) and not exact.object_scope(25)  # exact: "auto", the object up to 24 planes
+    assert exact.object_scope(24) and exact.object_scope(300)  # exact: the object (split into boxes itself)
+    assert not Config(solver="exact", scope="auto").object_scope(25)  # "auto": the object up to 24 planes
     assert not Config(solver="exact", scope="cluster").object_scope(3)
     assert Config(scope="object", max_object_planes=0).object_scope(500)
     with pytest.raises(PolysimError, match="scope"):
         Config(scope="everything")
     whole = reconstruct(cloud, exact, seed=0)
     assert "clustering" not in whole.timings and whole.clusters.count == 1
-    split = reconstruct(cloud, dataclasses.replace(exact, max_object_planes=0), seed=0)  # auto -> clusters
+    split = reconstruct(cloud, dataclasses.replace(exact, scope="auto", max_object_planes=0), seed=0)  # clusters
     assert "clustering" in split.timings and split.clusters.method != "object"
     assert {p.cluster for p in split.polytopes} != {-1}
     for result in (whole, split):

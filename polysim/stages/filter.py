@@ -76,13 +76,31 @@ def drop_skins(parts: list[PolytopeCandidate], min_reach: float) -> list[Polytop
     """``parts`` without those that add only a layer thinner than ``min_reach`` (input units) to
     the others (see ``FilterConfig.min_reach``); order kept."""
     kept = list(parts)
-    while len(kept) > 1 and min_reach > 0.0:
-        reach = [_reach(c, kept[:i] + kept[i + 1:]) for i, c in enumerate(kept)]
+    if len(kept) < 2 or not min_reach > 0.0:
+        return kept
+    boxes = [c.polytope.bounds for c in kept]
+    reach = [_reach(c, _near(kept, boxes, i, min_reach)) for i, c in enumerate(kept)]
+    while len(kept) > 1:
         i = int(np.argmin(reach))
         if reach[i] >= min_reach:
             break
-        del kept[i]
+        gone = boxes[i]
+        del kept[i], reach[i], boxes[i]
+        for j, c in enumerate(kept):  # only parts within reach of the dropped one can change
+            if _meet(boxes[j], gone, min_reach):
+                reach[j] = _reach(c, _near(kept, boxes, j, min_reach))
     return kept
+
+
+def _meet(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
+    """Two (2, 3) boxes overlap or lie within ``gap`` of each other."""
+    return bool(np.all(a[0] <= b[1] + gap) and np.all(b[0] <= a[1] + gap))
+
+
+def _near(parts: list[PolytopeCandidate], boxes: list[np.ndarray], i: int, gap: float) -> list[PolytopeCandidate]:
+    """The parts other than ``i`` whose boxes come within ``gap`` of part ``i``'s: the only ones
+    that can make its reach smaller than ``gap``."""
+    return [p for j, p in enumerate(parts) if j != i and _meet(boxes[j], boxes[i], gap)]
 
 
 def _reach(c: PolytopeCandidate, others: list[PolytopeCandidate]) -> float:

@@ -38,6 +38,9 @@ class ExactConfig:
             outside volume a part adds costs the same.
         time_limit: wall-clock limit of the integer program (seconds); at the limit the best cover
             found is used, without one the greedy cover (both reported).
+        leaf_planes: a whole-object problem with more planes is split into boxes of at most this
+            many planes, each solved alone, and the pieces a seam cut from one part are glued back
+            (``partition``); 0 never splits (count).
         tie_break: among covers with the fewest parts, ``"min_overlap"`` takes the least overlap
             (parts then often only touch: a staircase as three disjoint blocks) and ``"max_volume"``
             the largest parts (each part as big as it can be, overlapping its neighbours, so their
@@ -60,6 +63,7 @@ class ExactConfig:
     negligible_volume: float = 0.002
     time_limit: float = 10.0
     tie_break: str = "max_volume"
+    leaf_planes: int = 24
 
     def __post_init__(self) -> None:
         if self.tie_break not in TIE_BREAKS:
@@ -75,6 +79,7 @@ class ExactConfig:
             "max_outside": 0.0 <= self.max_outside < 1.0,
             "negligible_volume": self.negligible_volume > 0.0,
             "time_limit": self.time_limit > 0.0,
+            "leaf_planes": isinstance(self.leaf_planes, int) and self.leaf_planes >= 0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:

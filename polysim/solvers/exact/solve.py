@@ -32,6 +32,7 @@ from polysim.solvers.exact.candidates import Candidate, generate_candidates
 from polysim.solvers.exact.config import TIE_BREAKS, ExactConfig
 from polysim.solvers.exact.labelling import Labels, label_cells
 from polysim.solvers.exact.selection import Selection, select_cover
+from polysim.solvers.exact import partition
 
 __all__ = ["SOLVER", "ExactConfig", "ExactResult", "TIE_BREAKS", "merge_problems", "solve", "solve_cluster",
            "solve_detailed"]
@@ -41,6 +42,8 @@ MIN_FACET_AREA = 1e-10
 #: The convex shortcut needs this fraction of the surface points on the all-planes polytope (the
 #: structured cloud keeps about 1 % stray points).
 CONVEX_POINTS = 0.95
+#: Distance (fraction of the box diagonal) within which pieces meet at a seam and planes coincide.
+PARTITION_TOLERANCE = 1e-7
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,8 +98,58 @@ def solve_cluster(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
 
 def solve(problem: ClusterProblem, config: ExactConfig, rng: np.random.Generator | None = None,
           progress: Progress | None = None, deadline: Deadline | None = None) -> list[PolytopeCandidate]:
-    """:func:`solve_cluster` within ``deadline`` (see :func:`solve_detailed`); the solver seam's entry."""
+    """:func:`solve_cluster` within ``deadline`` (see :func:`solve_detailed`); the solver seam's entry.
+    A whole-object problem with more than ``config.leaf_planes`` planes is solved box by box
+    (:func:`solve_partitioned`)."""
+    if problem.index < 0 and 0 < config.leaf_planes < len(arrangement_planes(problem, config)):
+        parts = solve_partitioned(problem, config, progress, deadline)
+        if parts is not None:
+            return parts
     return solve_detailed(problem, config, progress, deadline).parts
+
+
+def solve_partitioned(problem: ClusterProblem, config: ExactConfig, progress: Progress | None = None,
+                      deadline: Deadline | None = None) -> list[PolytopeCandidate] | None:
+    """The whole object's parts from one exact solve per box of ``partition.split_tree`` (in the
+    object's dominant frame), glued back across every seam and turned back; None when the problem
+    does not split. Each box gets the share of the remaining time its planes are of those left."""
+    _check(problem)
+    frame = partition.dominant_frame(problem)
+    turned = partition.rotated(problem, frame)
+    tree = partition.split_tree(turned, config.min_points, config.leaf_planes)
+    leaves = tree.leaves()
+    if len(leaves) < 2:
+        return None
+    if progress is not None:
+        progress.message(f"exact: {len(arrangement_planes(problem, config))} planes: {len(leaves)} boxes of "
+                         f"{', '.join(str(b.planes) for b in leaves)} planes")
+    tol = PARTITION_TOLERANCE * float(np.linalg.norm(np.subtract(*turned.bounds[::-1])))
+    solved: dict[int, list[PolytopeCandidate]] = {}
+    left = sum(b.planes for b in leaves)
+    for box in leaves:
+        sub = partition.sub_problem(turned, box.lo, box.hi, config.min_points)
+        share = partition.leaf_deadline(deadline, box.planes, left)
+        solved[id(box)] = solve_detailed(sub, config, progress, share).parts if len(sub.plane_ids) else []
+        if share is not None:
+            deadline.absorb(share)
+        left -= box.planes
+
+    band = surface_band(turned, config)
+
+    def fits(poly: Polytope) -> bool:
+        return _fraction_inside(turned, poly, band) >= 1.0 - config.max_outside
+
+    def glued(box: partition.Box) -> list[PolytopeCandidate]:
+        if box.halves is None:
+            return solved[id(box)]
+        both = glued(box.halves[0]) + glued(box.halves[1])
+        both = partition.extend_across(both, box.axis, box.cut, tol, box.lo, box.hi, fits)
+        return partition.merge_across(both, box.axis, box.cut, tol)
+
+    parts = [partition.back_to_frame(p, frame, turned.bounds, np.asarray(problem.bounds), tol) for p in glued(tree)]
+    parts = [p for p in parts if p is not None]
+    parts.sort(key=lambda p: (-p.polytope.volume, p.plane_ids, p.signs))
+    return parts
 
 
 def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
@@ -146,6 +199,17 @@ def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
     if deadline is not None:
         deadline.expired()
     return ExactResult(parts or _fallback(problem, config, deadline), arr, labels, pool, selection, timings)
+
+
+def _fraction_inside(problem: ClusterProblem, poly: Polytope, band: float, n: int = 16) -> float:
+    """Share of an n³ grid over ``poly``'s box that lies in ``poly`` and in the target dilated by ``band``."""
+    lo, hi = poly.bounds
+    s = (np.arange(n) + 0.5) / n
+    grid = lo + np.stack(np.meshgrid(s, s, s, indexing="ij"), axis=-1).reshape(-1, 3) * (hi - lo)
+    grid = grid[poly.contains(grid)]
+    if not len(grid):
+        return 0.0
+    return float(np.mean(np.asarray(problem.volume(grid)) < band))
 
 
 def _fallback(problem: ClusterProblem, config: ExactConfig, deadline: Deadline | None) -> list[PolytopeCandidate]:
@@ -289,6 +353,6 @@ def _part(problem: ClusterProblem, arr: Arrangement, cand: Candidate, config: Ex
                              polytope=Polytope(planes), score=score, cluster=int(problem.index))
 
 
-#: The exact solver behind the solver seam: settings ``Config.exact``, the whole object up to
-#: ``Config.max_object_planes`` planes by default, the same parts for every seed.
-SOLVER = Solver(solve=solve, settings="exact", scope="auto", seeded=False)
+#: The exact solver behind the solver seam: settings ``Config.exact``, the whole object by default
+#: (split into boxes beyond ``ExactConfig.leaf_planes`` planes), the same parts for every seed.
+SOLVER = Solver(solve=solve, settings="exact", scope="object", seeded=False)
