@@ -188,24 +188,32 @@ def merge_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: flo
 
 def extend_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: float, lo: np.ndarray,
                   hi: np.ndarray, fits) -> list[PolytopeCandidate]:
-    """``parts`` with each piece the seam ``x[axis] = cut`` bounds grown across it to the planes that
-    bound it on the other side, when the grown part still ``fits`` (a callable on a Polytope) in the
-    box ``[lo, hi]``; pieces then inside another part are dropped (the larger kept)."""
+    """``parts`` with each piece the seam ``x[axis] = cut`` bounds grown across it: into each part
+    it meets there, up to that part's planes that do not cut the piece, when the grown part still
+    ``fits`` (a callable on a Polytope) in the box ``[lo, hi]`` (the largest such growth is taken);
+    pieces then inside another part are dropped (the larger kept)."""
+    seams = [_seam_rows(p, axis, cut, tol) for p in parts]
     grown = []
-    for p in parts:
-        planes = np.asarray(p.polytope.planes, dtype=np.float64)
-        seam_rows = (np.abs(np.abs(planes[:, axis]) - 1.0) <= 1e-9) & (np.abs(planes[:, 3] - np.sign(planes[:, axis]) * cut) <= tol)
-        seam_rows[:len(p.plane_ids)] = False
-        if not seam_rows.any():
+    for p, seam_p in zip(parts, seams):
+        if not seam_p.any():
             grown.append(p)
             continue
-        rows = np.vstack([planes[~seam_rows], box_planes(lo, hi)])
-        poly = Polytope(rows)
-        if not poly.is_empty and poly.is_bounded and fits(poly):
+        own = np.asarray(p.polytope.planes, dtype=np.float64)
+        verts = p.polytope.vertices
+        best = None
+        for q, seam_q in zip(parts, seams):
+            if q is p or not seam_q.any() or not _boxes_meet(p.polytope, q.polytope, tol):
+                continue
+            theirs = np.asarray(q.polytope.planes, dtype=np.float64)[~seam_q]
+            theirs = theirs[np.all(verts @ theirs[:, :3].T <= theirs[:, 3] + tol, axis=0)]
             n_fit = len(p.plane_ids)
-            grown.append(dataclasses.replace(p, polytope=Polytope(np.vstack([rows[:n_fit], _box_facets(poly, rows[n_fit:], tol)]))))
-        else:
-            grown.append(p)
+            rows = np.vstack([own[:n_fit], own[n_fit:][~seam_p[n_fit:]], theirs, box_planes(lo, hi)])
+            poly = Polytope(rows)
+            if poly.is_empty or not poly.is_bounded or poly.volume <= p.polytope.volume * (1 + CONVEX_SLACK):
+                continue
+            if (best is None or poly.volume > best.volume) and fits(poly):
+                best = poly
+        grown.append(p if best is None else _with_polytope(p, best, tol))
     grown.sort(key=lambda c: -c.polytope.volume)
     kept: list[PolytopeCandidate] = []
     for c in grown:
@@ -213,6 +221,22 @@ def extend_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: fl
                    for k in kept):
             kept.append(c)
     return kept
+
+
+def _seam_rows(part: PolytopeCandidate, axis: int, cut: float, tol: float) -> np.ndarray:
+    """Which of the part's rows are the seam ``x[axis] = cut`` (never one of its fitted planes)."""
+    planes = np.asarray(part.polytope.planes, dtype=np.float64)
+    rows = (np.abs(np.abs(planes[:, axis]) - 1.0) <= 1e-9) & (np.abs(planes[:, 3] - np.sign(planes[:, axis]) * cut) <= tol)
+    rows[:len(part.plane_ids)] = False
+    return rows
+
+
+def _with_polytope(part: PolytopeCandidate, poly: Polytope, tol: float) -> PolytopeCandidate:
+    """``part`` grown to ``poly``: its fitted planes kept (first, as ``plane_ids`` says), the other
+    rows of ``poly`` that touch it after them."""
+    n_fit = len(part.plane_ids)
+    rows = np.asarray(poly.planes, dtype=np.float64)
+    return dataclasses.replace(part, polytope=Polytope(np.vstack([rows[:n_fit], _box_facets(poly, rows[n_fit:], tol)])))
 
 
 def _box_facets(poly: Polytope, rows: np.ndarray, tol: float) -> np.ndarray:
