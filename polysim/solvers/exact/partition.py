@@ -31,6 +31,9 @@ PARALLEL_COS = 0.98
 SECTION_GRID = 24
 #: Relative slack on volumes when deciding that two pieces' union is convex.
 CONVEX_SLACK = 2e-3
+#: A box keeps a plane whose supporting points in it are at least this share of the plane's own
+#: (and at least ``min_points``): stray and outlier points near a plane elsewhere do not bring it in.
+SUPPORT_SHARE = 0.02
 #: Splits at most this deep (2^depth boxes).
 MAX_DEPTH = 5
 
@@ -97,15 +100,16 @@ def rotated(problem: ClusterProblem, frame: np.ndarray) -> ClusterProblem:
 
 def sub_problem(problem: ClusterProblem, lo: np.ndarray, hi: np.ndarray, min_points: int) -> ClusterProblem:
     """The whole-object problem restricted to the box ``[lo, hi]``: its points (within epsilon) and
-    the planes at least ``min_points`` of them support."""
+    the planes they support (``SUPPORT_SHARE`` of each plane's points, at least ``min_points``)."""
     pts = np.asarray(problem.points, dtype=np.float64)
     eps = float(problem.epsilon)
     inside = np.all((pts >= lo - eps) & (pts <= hi + eps), axis=1)
     ids = np.asarray(problem.plane_ids, dtype=np.int64)
+    support = _support(problem, np.asarray(problem.planes, dtype=np.float64)[ids])
+    count, total = support[inside].sum(axis=0), support.sum(axis=0)
     sub = dataclasses.replace(problem, points=pts[inside], normals=np.asarray(problem.normals)[inside],
                               bounds=np.stack([lo, hi]))
-    count = _support(sub, np.asarray(problem.planes, dtype=np.float64)[ids]).sum(axis=0)
-    return dataclasses.replace(sub, plane_ids=ids[count >= min_points])
+    return dataclasses.replace(sub, plane_ids=ids[count >= np.maximum(min_points, SUPPORT_SHARE * total)])
 
 
 def split_tree(problem: ClusterProblem, min_points: int, leaf_planes: int,
@@ -200,19 +204,23 @@ def extend_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: fl
             continue
         own = np.asarray(p.polytope.planes, dtype=np.float64)
         verts = p.polytope.vertices
+        low = p.polytope.bounds[1][axis] <= cut + tol  # p lies below the seam: grow into parts above
         best = None
         for q, seam_q in zip(parts, seams):
-            if q is p or not seam_q.any() or not _boxes_meet(p.polytope, q.polytope, tol):
+            q_lo, q_hi = q.polytope.bounds
+            across = q_lo[axis] >= cut - tol if low else q_hi[axis] <= cut + tol
+            if q is p or not seam_q.any() or not across or not _boxes_meet(p.polytope, q.polytope, tol):
                 continue
             theirs = np.asarray(q.polytope.planes, dtype=np.float64)[~seam_q]
             theirs = theirs[np.all(verts @ theirs[:, :3].T <= theirs[:, 3] + tol, axis=0)]
             n_fit = len(p.plane_ids)
-            rows = np.vstack([own[:n_fit], own[n_fit:][~seam_p[n_fit:]], theirs, box_planes(lo, hi)])
-            poly = Polytope(rows)
-            if poly.is_empty or not poly.is_bounded or poly.volume <= p.polytope.volume * (1 + CONVEX_SLACK):
+            poly = Polytope(np.vstack([own[:n_fit], own[n_fit:][~seam_p[n_fit:]], theirs, box_planes(lo, hi)]))
+            if poly.is_empty or not poly.is_bounded:
                 continue
-            if (best is None or poly.volume > best.volume) and fits(poly):
-                best = poly
+            reach = poly.bounds[1][axis] - cut if low else cut - poly.bounds[0][axis]
+            if reach <= tol or (best is not None and poly.volume <= best.volume) or not fits(poly):
+                continue
+            best = poly
         grown.append(p if best is None else _with_polytope(p, best, tol))
     grown.sort(key=lambda c: -c.polytope.volume)
     kept: list[PolytopeCandidate] = []

@@ -24,7 +24,7 @@ from polysim.solvers.problem import ClusterProblem, PolytopeCandidate, Solver
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import Polytope
 from polysim.geometry.frames import box_planes
-from polysim.util.deadline import Deadline
+from polysim.util.deadline import Deadline, expired
 from polysim.util.progress import Progress
 from polysim.solvers.exact.arrangement import (N_BOX, ON_PLANE, Arrangement, arrangement_planes, box_cell,
                           build_arrangement, clip, facet_basis, quadrature, surface_band, tetrahedra)
@@ -143,6 +143,8 @@ def solve_partitioned(problem: ClusterProblem, config: ExactConfig, progress: Pr
         if box.halves is None:
             return solved[id(box)]
         both = glued(box.halves[0]) + glued(box.halves[1])
+        if expired(deadline):  # out of time: the pieces as they are (the filter drops the contained)
+            return both
         both = partition.extend_across(both, box.axis, box.cut, tol, box.lo, box.hi, fits)
         return partition.merge_across(both, box.axis, box.cut, tol)
 
