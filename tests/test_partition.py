@@ -105,3 +105,11 @@ def test_a_small_problem_is_not_split(staircase):
     _, problem = staircase
     small = dataclasses.replace(problem, plane_ids=problem.plane_ids[:10])
     assert solve_partitioned(small, ExactConfig(leaf_planes=24)) is None
+
+
+def test_a_box_gets_the_share_of_the_time_its_squared_planes_are_of_those_left():
+    clock = Ticks()
+    deadline = Deadline(101.0, clock)  # created at 1; the share is taken at 2: 100 s left
+    share = partition.leaf_deadline(deadline, 10, [10, 30])
+    assert share.seconds == pytest.approx(100.0 * 100 / (100 + 900)) and share.clock is clock
+    assert partition.leaf_deadline(None, 10, [10]) is None

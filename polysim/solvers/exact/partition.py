@@ -320,9 +320,10 @@ def back_to_frame(part: PolytopeCandidate, frame: np.ndarray, outer: np.ndarray,
     return dataclasses.replace(part, polytope=poly)
 
 
-def leaf_deadline(deadline: Deadline | None, planes: int, planes_left: int) -> Deadline | None:
-    """The share of what is left of ``deadline`` for one box: its planes over those of the boxes
-    not yet solved."""
+def leaf_deadline(deadline: Deadline | None, planes: int, boxes_left: list[int]) -> Deadline | None:
+    """The share of what is left of ``deadline`` for one box of ``planes`` planes, given the plane
+    counts of the boxes not yet solved (itself included): by squared plane count, since the cells
+    to split grow faster than the planes."""
     if deadline is None:
         return None
-    return deadline.portion(planes / max(planes_left, 1))
+    return deadline.portion(planes**2 / max(sum(n**2 for n in boxes_left), 1))

@@ -112,7 +112,7 @@ def solve_partitioned(problem: ClusterProblem, config: ExactConfig, progress: Pr
                       deadline: Deadline | None = None) -> list[PolytopeCandidate] | None:
     """The whole object's parts from one exact solve per box of ``partition.split_tree`` (in the
     object's dominant frame), glued back across every seam and turned back; None when the problem
-    does not split. Each box gets the share of the remaining time its planes are of those left."""
+    does not split. Each box gets a share of the remaining time (``partition.leaf_deadline``)."""
     _check(problem)
     frame = partition.dominant_frame(problem)
     turned = partition.rotated(problem, frame)
@@ -125,14 +125,12 @@ def solve_partitioned(problem: ClusterProblem, config: ExactConfig, progress: Pr
                          f"{', '.join(str(b.planes) for b in leaves)} planes")
     tol = PARTITION_TOLERANCE * float(np.linalg.norm(np.subtract(*turned.bounds[::-1])))
     solved: dict[int, list[PolytopeCandidate]] = {}
-    left = sum(b.planes for b in leaves)
-    for box in leaves:
+    for k, box in enumerate(leaves):
         sub = partition.sub_problem(turned, box.lo, box.hi, config.min_points)
-        share = partition.leaf_deadline(deadline, box.planes, left)
+        share = partition.leaf_deadline(deadline, box.planes, [b.planes for b in leaves[k:]])
         solved[id(box)] = solve_detailed(sub, config, progress, share).parts if len(sub.plane_ids) else []
         if share is not None:
             deadline.absorb(share)
-        left -= box.planes
 
     band = surface_band(turned, config)
 
