@@ -53,13 +53,14 @@ def test_two_halves_of_a_box_glue_into_the_box_and_an_l_stays_two():
 def test_a_piece_grows_across_the_seam_when_the_grown_part_still_fits():
     piece = _part([0, 0, 0], [0.5, 1, 1])
     inside = Polytope.box(np.zeros(3), np.array([0.8, 1.0, 1.0]))
-    fits = lambda poly: inside.contains_polytope(poly, 1e-9)  # noqa: E731
+    fits = lambda poly, piece: inside.contains_polytope(poly, 1e-9)  # noqa: E731
     lo, hi = np.zeros(3), np.array([0.8, 1.0, 1.0])
     grown = partition.extend_across([piece, _part([0.5, 0, 0], [0.8, 1, 0.5])], 0, 0.5, 1e-9, lo, hi, fits)
     assert len(grown) == 1  # the other piece lies inside the grown one
     assert grown[0].polytope.volume == pytest.approx(0.8)
-    refuse = partition.extend_across([piece], 0, 0.5, 1e-9, lo, hi, lambda poly: False)
-    assert refuse[0].polytope.volume == pytest.approx(0.5)
+    refuse = partition.extend_across([piece, _part([0.5, 0, 0], [0.8, 1, 0.5])], 0, 0.5, 1e-9, lo, hi,
+                                     lambda poly, piece: False)
+    assert sorted(p.polytope.volume for p in refuse) == pytest.approx([0.15, 0.5])
 
 
 def test_seams_run_between_parallel_planes_and_the_leaves_are_small(staircase):
@@ -113,3 +114,12 @@ def test_a_box_gets_the_share_of_the_time_its_squared_planes_are_of_those_left()
     share = partition.leaf_deadline(deadline, 10, [10, 30])
     assert share.seconds == pytest.approx(100.0 * 100 / (100 + 900)) and share.clock is clock
     assert partition.leaf_deadline(None, 10, [10]) is None
+
+
+def test_the_turned_problem_reads_the_same_target_and_band(staircase):
+    _, problem = staircase
+    frame = partition.dominant_frame(problem)
+    turned = partition.rotated(problem, frame)
+    q = problem.points[:50] - problem.epsilon * problem.normals[:50]
+    assert np.allclose(turned.volume(q @ frame.T), problem.volume(q))
+    assert turned.volume.spacing == getattr(problem.volume, "spacing", 0.0)

@@ -27,6 +27,8 @@ from polysim.util.deadline import Deadline
 SEAM_RANGE = (0.25, 0.75)
 #: Cosine above which a plane counts as parallel to a seam (or to a frame axis).
 PARALLEL_COS = 0.98
+#: The second frame axis is taken among plane normals more than 60 deg off the first.
+ACROSS_COS = 0.5
 #: Grid per side on which a seam's cross-section through the target is measured.
 SECTION_GRID = 24
 #: Relative slack on volumes when deciding that two pieces' union is convex.
@@ -61,7 +63,7 @@ def dominant_frame(problem: ClusterProblem) -> np.ndarray:
     support = _support(problem, planes).sum(axis=0).astype(np.float64)
     normals = planes[:, :3]
     first = normals[int(np.argmax(support))]
-    across = np.abs(normals @ first) < 1.0 - PARALLEL_COS * 0.5  # more than ~60 deg off the first
+    across = np.abs(normals @ first) < ACROSS_COS
     if not across.any():
         helper = np.eye(3)[int(np.argmin(np.abs(first)))]
         second = helper - (helper @ first) * first
@@ -89,13 +91,24 @@ def rotated(problem: ClusterProblem, frame: np.ndarray) -> ClusterProblem:
     bounds = np.asarray(problem.bounds, dtype=np.float64)
     original = np.asarray(problem.points, dtype=np.float64)
     grow = float(np.min(np.r_[original.min(axis=0) - bounds[0], bounds[1] - original.max(axis=0)])) if len(pts) else 0.0
-    volume = problem.volume
-
-    def target(q: np.ndarray) -> np.ndarray:
-        return volume(np.asarray(q, dtype=np.float64) @ frame)
-
     return dataclasses.replace(problem, points=pts, normals=np.asarray(problem.normals) @ frame.T, planes=planes,
-                               volume=target, bounds=np.stack([pts.min(axis=0) - grow, pts.max(axis=0) + grow]))
+                               volume=TurnedVolume(problem.volume, frame),
+                               bounds=np.stack([pts.min(axis=0) - grow, pts.max(axis=0) + grow]))
+
+
+@dataclass(frozen=True, eq=False)
+class TurnedVolume:
+    """A target volume read in the frame ``q = frame @ p`` (same grid spacing, so the same surface band)."""
+
+    volume: object
+    frame: np.ndarray
+
+    @property
+    def spacing(self) -> float:
+        return float(getattr(self.volume, "spacing", 0.0))
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        return self.volume(np.asarray(q, dtype=np.float64) @ self.frame)
 
 
 def sub_problem(problem: ClusterProblem, lo: np.ndarray, hi: np.ndarray, min_points: int) -> ClusterProblem:
@@ -193,8 +206,8 @@ def merge_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: flo
 def extend_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: float, lo: np.ndarray,
                   hi: np.ndarray, fits) -> list[PolytopeCandidate]:
     """``parts`` with each piece the seam ``x[axis] = cut`` bounds grown across it: into each part
-    it meets there, up to that part's planes that do not cut the piece, when the grown part still
-    ``fits`` (a callable on a Polytope) in the box ``[lo, hi]`` (the largest such growth is taken);
+    it meets there, up to that part's planes that do not cut the piece, when what it gains
+    ``fits`` the target (``fits(grown, piece)``) in the box ``[lo, hi]`` (the largest such growth is taken);
     pieces then inside another part are dropped (the larger kept)."""
     seams = [_seam_rows(p, axis, cut, tol) for p in parts]
     grown = []
@@ -218,7 +231,7 @@ def extend_across(parts: list[PolytopeCandidate], axis: int, cut: float, tol: fl
             if poly.is_empty or not poly.is_bounded:
                 continue
             reach = poly.bounds[1][axis] - cut if low else cut - poly.bounds[0][axis]
-            if reach <= tol or (best is not None and poly.volume <= best.volume) or not fits(poly):
+            if reach <= tol or (best is not None and poly.volume <= best.volume) or not fits(poly, p.polytope):
                 continue
             best = poly
         grown.append(p if best is None else _with_polytope(p, best, tol))

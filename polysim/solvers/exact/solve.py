@@ -134,8 +134,8 @@ def solve_partitioned(problem: ClusterProblem, config: ExactConfig, progress: Pr
 
     band = surface_band(turned, config)
 
-    def fits(poly: Polytope) -> bool:
-        return _fraction_inside(turned, poly, band) >= 1.0 - config.max_outside
+    def fits(grown: Polytope, piece: Polytope) -> bool:
+        return _fraction_inside(turned, grown, band, piece) >= 1.0 - config.max_outside
 
     def glued(box: partition.Box) -> list[PolytopeCandidate]:
         if box.halves is None:
@@ -201,12 +201,13 @@ def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
     return ExactResult(parts or _fallback(problem, config, deadline), arr, labels, pool, selection, timings)
 
 
-def _fraction_inside(problem: ClusterProblem, poly: Polytope, band: float, n: int = 16) -> float:
-    """Share of an n³ grid over ``poly``'s box that lies in ``poly`` and in the target dilated by ``band``."""
+def _fraction_inside(problem: ClusterProblem, poly: Polytope, band: float, without: Polytope, n: int = 16) -> float:
+    """Share of the points of an n³ grid over ``poly``'s box that lie in ``poly`` but not in
+    ``without`` (what a growth adds) and in the target dilated by ``band``."""
     lo, hi = poly.bounds
     s = (np.arange(n) + 0.5) / n
     grid = lo + np.stack(np.meshgrid(s, s, s, indexing="ij"), axis=-1).reshape(-1, 3) * (hi - lo)
-    grid = grid[poly.contains(grid)]
+    grid = grid[poly.contains(grid) & ~without.contains(grid)]
     if not len(grid):
         return 0.0
     return float(np.mean(np.asarray(problem.volume(grid)) < band))
