@@ -239,7 +239,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         progress.message(f"warning: time limit reached ({config.time_limit:g} s): the search "
                          "returned its best result so far")
     with progress.stage("filter"):
-        kept = filter_candidates(candidates, config.filter, scale=diagonal)
+        kept = filter_candidates(candidates, config.filter, scale=diagonal, deadline=deadline)
         parts = []
         box = np.stack([structured.points.min(axis=0), structured.points.max(axis=0)])
         for c in kept:  # a candidate no vertex enumeration can handle is not a usable part

@@ -196,6 +196,9 @@ def test_filter_drops_skins_but_keeps_features():
     kept = filter_candidates(parts, FilterConfig(min_reach=0.02), scale=1.8)
     assert sorted(c.plane_ids for c in kept) == [(0,), (2,), (3,), (4,)]
     assert len(filter_candidates(parts, FilterConfig(min_reach=0.0), scale=1.8)) == 5
+    spent = Deadline(1.0, iter(range(0, 100, 5)).__next__)  # created at 0, read at 5: spent
+    assert len(filter_candidates(parts, FilterConfig(min_reach=0.02), scale=1.8, deadline=spent)) == 5
+    assert spent.hit
     # two near-copies of one block: each alone adds only a 0.01 sliver beside the other, but once one
     # is gone the other is measured again and is the whole block
     a, b = Polytope.box([0.2, 0.2, 0.5], [0.8, 0.8, 1.3]), Polytope.box([0.21, 0.2, 0.5], [0.81, 0.8, 1.3])

@@ -11,6 +11,7 @@ import trimesh
 from polysim.solvers.problem import PolytopeCandidate
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import manifold_to_trimesh, to_manifold, union_manifold
+from polysim.util.deadline import Deadline, expired
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class FilterConfig:
 
 
 def filter_candidates(candidates: list[PolytopeCandidate], config: FilterConfig = FilterConfig(),
-                      scale: float | None = None) -> list[PolytopeCandidate]:
+                      scale: float | None = None, deadline: Deadline | None = None) -> list[PolytopeCandidate]:
     """The candidates without low scores, duplicates (same oriented planes), contained ones and skins.
 
     Args:
@@ -48,6 +49,8 @@ def filter_candidates(candidates: list[PolytopeCandidate], config: FilterConfig 
         config: thresholds.
         scale: the object's bounding-box diagonal (input units) for the containment tolerance;
             defaults to the diagonal of all candidates' vertices.
+        deadline: the run's time limit: once it is spent no more skins are dropped (the parts
+            stay; a skin is redundant, not wrong).
 
     Returns the survivors, largest first (ties broken by planes, so the order is deterministic).
     """
@@ -69,18 +72,19 @@ def filter_candidates(candidates: list[PolytopeCandidate], config: FilterConfig 
     for c in unique:  # larger ones first: a polytope can only be contained in a larger one
         if not any(k.polytope.contains_polytope(c.polytope, tol) for k in kept):
             kept.append(c)
-    return drop_skins(kept, config.min_reach * float(scale))
+    return drop_skins(kept, config.min_reach * float(scale), deadline)
 
 
-def drop_skins(parts: list[PolytopeCandidate], min_reach: float) -> list[PolytopeCandidate]:
+def drop_skins(parts: list[PolytopeCandidate], min_reach: float,
+               deadline: Deadline | None = None) -> list[PolytopeCandidate]:
     """``parts`` without those that add only a layer thinner than ``min_reach`` (input units) to
-    the others (see ``FilterConfig.min_reach``); order kept."""
+    the others (see ``FilterConfig.min_reach``), until ``deadline`` is spent; order kept."""
     kept = list(parts)
-    if len(kept) < 2 or not min_reach > 0.0:
+    if len(kept) < 2 or not min_reach > 0.0 or expired(deadline):
         return kept
     boxes = [c.polytope.bounds for c in kept]
     reach = [_reach(c, _near(kept, boxes, i, min_reach)) for i, c in enumerate(kept)]
-    while len(kept) > 1:
+    while len(kept) > 1 and not expired(deadline):
         i = int(np.argmin(reach))
         if reach[i] >= min_reach:
             break
