@@ -123,3 +123,11 @@ def test_the_turned_problem_reads_the_same_target_and_band(staircase):
     q = problem.points[:50] - problem.epsilon * problem.normals[:50]
     assert np.allclose(turned.volume(q @ frame.T), problem.volume(q))
     assert turned.volume.spacing == getattr(problem.volume, "spacing", 0.0)
+
+
+def test_the_greedy_cover_of_an_empty_pool_chooses_nothing():
+    # a box whose deadline share ran out before any candidate grew reaches the greedy fallback
+    from polysim.solvers.exact.selection import _greedy
+
+    chosen = _greedy(np.zeros((3, 0), dtype=bool), np.zeros(0), np.ones(3))
+    assert chosen.shape == (0,)

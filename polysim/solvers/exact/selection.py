@@ -86,7 +86,7 @@ def _greedy(cover: np.ndarray, costs: np.ndarray, penalties: np.ndarray) -> np.n
     cost while it saves more than it costs."""
     chosen = np.zeros(cover.shape[1], dtype=bool)
     open_cells = np.ones(cover.shape[0], dtype=bool)
-    while True:
+    while chosen.size:  # no candidates (a search cut short before any grew): nothing to choose
         saved = (penalties * open_cells) @ cover
         saved[chosen] = 0.0
         ratio = saved / costs
