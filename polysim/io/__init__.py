@@ -6,9 +6,11 @@
 formats (finite rows, at least 4 points, a valid normals mode) and the normals policy live here.
 
 Normals policy (``normals=``):
-    ``"auto"`` (default): file normals are kept if they agree with the outward orientation computed
-    by ``polysim.io.normals`` on at least ``KEEP_AGREEMENT`` of the points where that orientation is
-    confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
+    ``"auto"`` (default): file normals are kept if they pass at least ``KEEP_EVIDENCE`` of the
+    cloud's clear outside votes (``polysim.io.normals.outward_evidence``: exterior on one side,
+    interior or a thin plate's other sheet on the other), or agree with the outward orientation
+    computed by ``polysim.io.normals`` on at least ``KEEP_AGREEMENT`` of the points where that
+    orientation is confident; otherwise the file's normal *lines* are kept and their signs re-oriented outward
     (PolyFit/abspy/CGAL files often store unoriented normals: ``cube.pwn``, ``test_points.vg``).
     Missing (or zero-length) normals are estimated by PCA and oriented, and so are normals that
     ignore the points' surface (``polysim.io.normals.normals_ignore_geometry``: all one way, say).
@@ -32,7 +34,8 @@ import numpy as np
 
 from polysim.geometry.cloud import PointCloud
 from polysim.errors import PolysimError, describe
-from polysim.io.normals import NormalConfig, estimate_normals, normals_ignore_geometry, orientation_signs, unit_vectors
+from polysim.io.normals import (NormalConfig, estimate_normals, normals_ignore_geometry, orientation_signs,
+                                outward_evidence, unit_vectors)
 from polysim.io._common import RawCloud, RawMesh, atomic_write, fail
 from polysim.io.mesh import buried_mask, orient_components, read_gltf, read_obj, read_off, read_stl, sample_mesh
 from polysim.io.npy import read_npy, read_npz
@@ -54,6 +57,9 @@ READERS = {
 NORMAL_MODES = ("auto", "estimate", "orient", "keep")
 #: In "auto" mode, file normals are trusted when at least this fraction agrees with the orientation.
 KEEP_AGREEMENT = 0.98
+#: ... or when they pass at least this fraction of the cloud's clear outside votes
+#: (``polysim.io.normals.outward_evidence``; unoriented normals pass about half).
+KEEP_EVIDENCE = 0.85
 MIN_POINTS = 4
 #: Mesh vertices beyond this magnitude are refused: triangle areas (squares) would overflow float64.
 MAX_MESH_COORDINATE = 1e150
@@ -260,6 +266,8 @@ def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
     unit = None if file_normals is None else unit_vectors(file_normals)
     if unit is not None and np.any(np.all(unit == 0.0, axis=1)):
         unit = None  # zero rows: the file has no usable normals
+    if unit is not None and mode == "auto" and outward_evidence(points, unit, config) >= KEEP_EVIDENCE:
+        return unit, "file"
     ignored = unit is not None and mode in ("auto", "orient") and normals_ignore_geometry(points, unit, config.k)
     if unit is None or mode == "estimate" or ignored:
         estimated = estimate_normals(points, k=config.k, chunk=config.chunk)

@@ -304,6 +304,37 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
     return signs, confident
 
 
+#: ``outward_evidence``: clear votes must cover at least this fraction of the points to be used.
+MIN_EVIDENCE = 0.05
+
+
+def outward_evidence(points: np.ndarray, normals: np.ndarray, config: NormalConfig) -> float:
+    """The fraction of the clear outside votes that the given normals (signs as they are) pass,
+    NaN when too few points give one (fewer than ``MIN_EVIDENCE`` of them).
+
+    A clear vote is a probe pair along the normal that finds the flood-filled exterior on one
+    side and enclosed interior on the other. Objects whose walls are thinner than the voxel cells
+    (tables, noisy sheets, thin-walled boxes) have no interior cells at all; there the vote is the
+    thin-plate test (the opposite sheet behind the point, none ahead). Unlike the full orientation
+    (patches, then a sign per patch), this never has to decide a patch whose points vote both
+    ways, which is what goes wrong on noisy thin sheets. Clouds over ``MAX_ORIENT_POINTS`` are
+    judged on an evenly strided subsample.
+    """
+    stride = max(1, -(-len(points) // MAX_ORIENT_POINTS))
+    pts, _ = _check_points(np.asarray(points)[::stride], config.k)
+    nrm = unit_vectors(np.asarray(normals, dtype=np.float64)[::stride])
+    tree = cKDTree(pts)
+    spacing = _spacing_from(knn(pts, min(config.k + 1, len(pts)), config.chunk, tree)[0])
+    grid = _VoxelGrid(pts, spacing, config)
+    votes = grid.interior_votes(pts, nrm, config.probe_cells)
+    if np.count_nonzero(votes) < MIN_EVIDENCE * len(pts):
+        votes = _plate_votes(tree, pts, nrm, spacing, config.probe_cells[-1] * grid.cell)
+    clear = votes != 0.0
+    if np.count_nonzero(clear) < MIN_EVIDENCE * len(pts):
+        return float("nan")
+    return float(np.mean(votes[clear] > 0.0))
+
+
 def unit_vectors(vectors: np.ndarray) -> np.ndarray:
     """Rows scaled to unit length (zero rows stay zero), without overflow for huge components."""
     v = np.asarray(vectors, dtype=np.float64)
@@ -404,6 +435,17 @@ class _VoxelGrid:
             behind = self.state[self._cells(points - h * self.cell * normals)]
             votes += 0.5 * (ahead.astype(np.float64) - behind) / len(probes)
         return votes
+
+    def interior_votes(self, points: np.ndarray, normals: np.ndarray, probes: tuple[float, ...]) -> np.ndarray:
+        """Per point, +1 where some probe pair finds exterior ahead and interior behind (and none the
+        converse), -1 for the converse, 0 where no probe reaches both (thin walls, open scans)."""
+        score = np.zeros(len(points))
+        for h in probes:
+            ahead = self.state[self._cells(points + h * self.cell * normals)]
+            behind = self.state[self._cells(points - h * self.cell * normals)]
+            score += ((ahead == self.EXTERIOR) & (behind == self.INTERIOR)).astype(np.float64)
+            score -= ((ahead == self.INTERIOR) & (behind == self.EXTERIOR)).astype(np.float64)
+        return np.sign(score)
 
     def exposed(self, points: np.ndarray, normals: np.ndarray, probes: tuple[float, ...]) -> np.ndarray:
         """Per point, whether every probe on both sides reads exterior."""
