@@ -205,7 +205,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                          f"(voxel {sampled['cell_fraction']:.2g} of the diagonal; max_points {config.max_points})")
     diagonal = cloud.diagonal
     with progress.stage("planes"):
-        planes = extract_planes(cloud, config.planes, random_state=rng)
+        planes = extract_planes(cloud, config.planes, random_state=rng, deadline=deadline)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
     with progress.stage("structure"):
@@ -227,9 +227,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                   for c in range(clusters.count)]
         extra = projected_inliers(cloud, planes)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
-                                  extra)
+                                  extra, deadline)
         target = (problems[0].volume if problems and config.volume.source == "object"
-                  else object_target(structured, extra, config.volume, diagonal))
+                  else object_target(structured, extra, config.volume, diagonal, deadline))
     with progress.stage("polytopes"):
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
         if not candidates and deadline.hit:  # cut short with nothing: the EA's first guess at the object

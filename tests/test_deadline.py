@@ -98,3 +98,83 @@ def test_pipeline_gives_the_clustering_half_of_the_budget_and_stops_there(monkey
     result = pipeline.reconstruct(cloud, Config(solver="exact", scope="cluster", time_limit=30.0), seed=0)
     assert seen["seconds"] == pytest.approx(0.5 * (30.0 - (seen["reads"] - 1)), abs=1.5)
     assert seen["hit"] and result.info["time_limit_reached"] and result.polytopes
+
+
+def _box_plate(thickness: float, n: int = 6000):
+    from polysim.evaluation.shapes import TestSolid
+    from polysim.geometry.polytope import Polytope
+
+    plate = TestSolid("plate", [Polytope.box(np.zeros(3), np.array([1.0, 1.0, thickness]))])
+    return sample_surface(plate, n, random_state=0)
+
+
+def test_target_volume_skips_the_thin_wall_grid_once_the_limit_is_spent():
+    from polysim.stages.volume import VolumeConfig, build_target_volume
+
+    cloud = _box_plate(0.01)
+    config = VolumeConfig(max_nodes=300_000)
+    free = build_target_volume(cloud.points, cloud.normals, config)
+    spent = Deadline(1.0, Ticks())  # the first reading after creation finds it expired
+    cut = build_target_volume(cloud.points, cloud.normals, config, deadline=spent)
+    assert spent.hit
+    assert free.spacing < 0.5 * cut.spacing and cut.spacing == pytest.approx(config.spacing * cloud.diagonal)
+
+
+def test_target_volume_band_vote_stops_at_the_deadline_and_stays_usable():
+    from polysim.stages.volume import BAND_ROUNDS, build_target_volume
+
+    sample = sample_surface(get_solid("l_bracket"), 8000, random_state=1)
+    free = build_target_volume(sample.points, sample.normals)
+    clock = Ticks()
+    deadline = Deadline(3.0, clock)  # creation, the thin-wall check, then one round of the band vote
+    cut = build_target_volume(sample.points, sample.normals, deadline=deadline)
+    assert deadline.hit and clock.reads <= 4 < BAND_ROUNDS
+    assert cut.spacing == free.spacing
+    same = np.mean((cut.values < 0) == (free.values < 0))
+    assert 0.95 < same < 1.0  # the unvoted band nodes took their nearest voted node's sign
+
+
+def test_plane_extraction_keeps_the_biggest_faces_at_the_deadline():
+    from polysim.stages.planes import extract_planes
+
+    sample = sample_surface(get_solid("staircase"), 12000, 0.001, random_state=2)
+    cloud = PointCloud(sample.points, sample.normals, name="staircase")
+    free = extract_planes(cloud)
+    spent = Deadline(1.0, Ticks())
+    cut = extract_planes(cloud, deadline=spent)
+    assert spent.hit
+    assert 1 <= len(cut) < len(free) / 2 and len(free) >= 20
+    # the faces kept are the biggest ones: their supports are at least the median free support
+    free_support = np.bincount(free.labels[free.labels >= 0])
+    assert np.bincount(cut.labels[cut.labels >= 0]).max() >= np.median(free_support)
+
+
+def test_pipeline_hands_the_time_limit_to_planes_and_volume(monkeypatch):
+    """The planes stage gets the run's deadline; when it is spent by the time the target volume is
+    built (the clock jumps once the planes are done), the volume skips its fine grid and the run
+    still returns parts, saying the limit was reached."""
+    sample = sample_surface(get_solid("l_bracket"), 8000, 0.003, 0.01, random_state=3)
+    cloud = PointCloud(sample.points, sample.normals, name="bracket")
+    clock = [0.0]
+    monkeypatch.setattr(pipeline, "Deadline", functools.partial(Deadline, clock=lambda: clock[0]))
+    seen = {}
+    extract, build = pipeline.extract_planes, pipeline.build_problems
+
+    def planes_spy(*args, deadline=None, **kwargs):
+        seen["planes"] = deadline is not None and not deadline.expired()
+        out = extract(*args, deadline=deadline, **kwargs)
+        clock[0] = 100.0  # the limit is spent while the planes are found
+        return out
+
+    def build_spy(*args):
+        seen["volume"] = args[-1].expired()
+        problems = build(*args)
+        seen["spacing"] = problems[0].volume.spacing
+        return problems
+
+    monkeypatch.setattr(pipeline, "extract_planes", planes_spy)
+    monkeypatch.setattr(pipeline, "build_problems", build_spy)
+    result = pipeline.reconstruct(cloud, Config(time_limit=10.0), seed=0)
+    assert seen["planes"] and seen["volume"]
+    assert seen["spacing"] == pytest.approx(Config().volume.spacing)  # the stages' frame has a unit diagonal
+    assert result.info["time_limit_reached"] and result.polytopes

@@ -10,6 +10,7 @@ import numpy as np
 
 from polysim.geometry.polytope import Polytope
 from polysim.stages.volume import TargetVolume, VolumeConfig, build_target_volume
+from polysim.util.deadline import Deadline
 
 #: The box every polytope is clipped to is the points' bounding box grown by this fraction of the
 #: object's diagonal (``Config.margin``'s default).
@@ -93,35 +94,36 @@ class Solver:
 
 
 def object_target(structured, extra: tuple[np.ndarray, np.ndarray] | None, volume: VolumeConfig,
-                  diagonal: float) -> TargetVolume:
+                  diagonal: float, deadline: Deadline | None = None) -> TargetVolume:
     """The whole object's target volume: from the structured cloud and ``extra`` oriented samples
-    (``projected_inliers``)."""
+    (``projected_inliers``), within the time limit ``deadline`` (``build_target_volume``)."""
     pts, nrm = structured.points, structured.normals
     more = (pts, nrm) if extra is None else (np.vstack([pts, extra[0]]), np.vstack([nrm, extra[1]]))
-    return build_target_volume(*more, volume, scale=diagonal)
+    return build_target_volume(*more, volume, scale=diagonal, deadline=deadline)
 
 
 def build_problems(structured, planes: np.ndarray, groups: Iterable[tuple[int, np.ndarray, np.ndarray]],
                    volume: VolumeConfig, margin: float, diagonal: float,
-                   extra: tuple[np.ndarray, np.ndarray] | None = None) -> list[ClusterProblem]:
+                   extra: tuple[np.ndarray, np.ndarray] | None = None,
+                   deadline: Deadline | None = None) -> list[ClusterProblem]:
     """One solver input per group ``(index, point mask, plane ids)`` of the structured cloud.
 
     The clipping box is the structured points' box grown by ``margin × diagonal``; the target volume
     is shared (``volume.source == "object"``, built with ``extra`` oriented samples too) or built per
-    group. Groups without points or planes are skipped.
+    group, within the time limit ``deadline``. Groups without points or planes are skipped.
     """
     pts, nrm = structured.points, structured.normals
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     grow = margin * diagonal
     bounds = np.stack([lo - grow, hi + grow])
-    shared = object_target(structured, extra, volume, diagonal) if volume.source == "object" else None
+    shared = object_target(structured, extra, volume, diagonal, deadline) if volume.source == "object" else None
     problems = []
     for index, mask, plane_ids in groups:
         if not mask.any() or len(plane_ids) == 0:
             continue
         target = shared
         if target is None:
-            target = build_target_volume(pts[mask], nrm[mask], volume, scale=diagonal)
+            target = build_target_volume(pts[mask], nrm[mask], volume, scale=diagonal, deadline=deadline)
         problems.append(ClusterProblem(
             index=index, points=pts[mask], normals=nrm[mask], plane_ids=np.asarray(plane_ids), planes=planes,
             adjacency=structured.adjacency, volume=target, epsilon=float(structured.epsilon), bounds=bounds,

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from polysim.errors import PolysimError
+from polysim.util.deadline import Deadline, expired
 
 
 @dataclass(frozen=True)
@@ -173,9 +174,14 @@ def grid_spacing(points: np.ndarray, normals: np.ndarray, lo: np.ndarray, hi: np
     return float(min(spacing, max(thickness / config.thin_cells, floor)))
 
 
+#: Band nodes whose sign the normal vote decides are queried in this many interleaved rounds, the
+#: time limit read between rounds: a cut leaves decided nodes spread evenly over the surface.
+BAND_ROUNDS = 16
+
+
 def signed_distance_from_points(points: np.ndarray, normals: np.ndarray, origin: np.ndarray,
                                 spacing: float, shape: tuple[int, ...], k: int = 6,
-                                thin_walls: bool = False) -> np.ndarray:
+                                thin_walls: bool = False, deadline: Deadline | None = None) -> np.ndarray:
     """Signed distance (negative inside) on a grid to a surface given by oriented samples.
 
     Nodes within two cells (or three sample gaps) of a sample (the band): exact distance to the
@@ -190,6 +196,9 @@ def signed_distance_from_points(points: np.ndarray, normals: np.ndarray, origin:
     vote. Beside a wall thinner than the neighbourhood the far sheet's samples are among the ``k``
     nearest, and their large ``n·(x - p)`` outvoted the near sheet (nodes a tenth of a thickness
     above a plate read inside); the nearest sample alone fails where the near sheet has a gap.
+
+    ``deadline``: the band is voted in ``BAND_ROUNDS`` interleaved rounds; once it has expired the
+    band nodes not yet voted take the sign of the nearest voted node, as far nodes do.
     """
     from scipy.ndimage import distance_transform_edt
 
@@ -214,28 +223,43 @@ def signed_distance_from_points(points: np.ndarray, normals: np.ndarray, origin:
     in_band = cells.ravel() <= max(2.0, 3.0 * gap / spacing)
     band = np.flatnonzero(in_band)
     k = int(min(max(k, 1), len(points)))
-    dist, idx = tree.query(nodes[band], k=k)
-    dist = dist.reshape(len(band), k)
-    idx = idx.reshape(len(band), k)
-    side = np.einsum("qkj,qkj->qk", nodes[band][:, None, :] - points[idx], normals[idx])
+    sign = np.ones(len(nodes))
+    voted = np.zeros(len(nodes), dtype=bool)
+    for start in range(BAND_ROUNDS):  # interleaved rounds, so a cut leaves the voted nodes spread evenly
+        if start and expired(deadline):
+            break
+        rows = band[start::BAND_ROUNDS]
+        sign[rows], values[rows] = _band_vote(tree, points, normals, nodes[rows], k, thin_walls)
+        voted[rows] = True
+    if not voted.all():
+        from scipy.ndimage import label
+
+        _, to_band = distance_transform_edt(~voted.reshape(shape), return_indices=True)
+        far_sign = sign[np.ravel_multi_index(tuple(to_band.reshape(3, -1)), shape)]
+        if not in_band.all():  # regions away from the surface: the majority of their nearest band nodes
+            comp, _ = label(~in_band.reshape(shape))
+            comp = comp.ravel()
+            vote = np.bincount(comp, weights=far_sign)
+            far = ~in_band
+            sign[far] = np.where(vote[comp[far]] < 0.0, -1.0, 1.0)
+        late = in_band & ~voted  # band nodes the time limit left: their nearest voted node's sign
+        sign[late] = far_sign[late]
+    return sign * values
+
+
+def _band_vote(tree: cKDTree, points: np.ndarray, normals: np.ndarray, nodes: np.ndarray, k: int,
+               thin_walls: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(sign, distance) of band ``nodes``: the distance-weighted vote of the ``k`` nearest samples'
+    ``n·(x - p)`` and the distance to the nearest one (see :func:`signed_distance_from_points`)."""
+    dist, idx = tree.query(nodes, k=k)
+    dist = dist.reshape(len(nodes), k)
+    idx = idx.reshape(len(nodes), k)
+    side = np.einsum("qkj,qkj->qk", nodes[:, None, :] - points[idx], normals[idx])
     weights = 1.0 / (dist + 1e-12 + dist[:, :1])
     if thin_walls:  # the sheet whose tangent plane is nearest decides (robust to sampling gaps)
         ref = idx[np.arange(len(idx)), np.abs(side).argmin(axis=1)]
         weights *= np.einsum("qkj,qj->qk", normals[idx], normals[ref]) > 0.0
-    sign = np.ones(len(nodes))
-    sign[band] = np.where((side * weights).sum(axis=1) < 0.0, -1.0, 1.0)
-    values[band] = dist[:, 0]
-    if not in_band.all():
-        from scipy.ndimage import label
-
-        _, to_band = distance_transform_edt(~in_band.reshape(shape), return_indices=True)
-        far_sign = sign[np.ravel_multi_index(tuple(to_band.reshape(3, -1)), shape)]
-        comp, _ = label(~in_band.reshape(shape))
-        comp = comp.ravel()
-        vote = np.bincount(comp, weights=far_sign)
-        far = ~in_band
-        sign[far] = np.where(vote[comp[far]] < 0.0, -1.0, 1.0)
-    return sign * values
+    return np.where((side * weights).sum(axis=1) < 0.0, -1.0, 1.0), dist[:, 0]
 
 
 def poisson_mesh(points: np.ndarray, normals: np.ndarray, depth: int = 7) -> tuple[np.ndarray, np.ndarray]:
@@ -268,7 +292,8 @@ def signed_distance_from_mesh(vertices: np.ndarray, faces: np.ndarray, queries: 
 
 
 def build_target_volume(points: np.ndarray, normals: np.ndarray, config: VolumeConfig = VolumeConfig(),
-                        scale: float | None = None, bounds: np.ndarray | None = None) -> TargetVolume:
+                        scale: float | None = None, bounds: np.ndarray | None = None,
+                        deadline: Deadline | None = None) -> TargetVolume:
     """The target volume V of the solid sampled by ``points`` (with outward ``normals``).
 
     Args:
@@ -278,6 +303,9 @@ def build_target_volume(points: np.ndarray, normals: np.ndarray, config: VolumeC
         scale: the object's bounding-box diagonal (input units); defaults to that of ``points``.
             Pass the whole object's diagonal for per-cluster volumes so all grids share one step.
         bounds: (2, 3) box the grid must cover; defaults to the points' bounding box.
+        deadline: the run's time limit. Once it has expired the grid keeps the default step (no
+            thin-wall refinement) and the band vote stops early (:func:`signed_distance_from_points`);
+            the "poisson" surface is not interruptible.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
@@ -288,11 +316,12 @@ def build_target_volume(points: np.ndarray, normals: np.ndarray, config: VolumeC
     if not diag > 0.0:
         raise PolysimError("target volume: the points span no volume")
     margin = config.margin * diag
-    spacing = grid_spacing(pts, nrm, lo - margin, hi + margin, diag, config)
+    spacing = config.spacing * diag if expired(deadline) else grid_spacing(pts, nrm, lo - margin, hi + margin,
+                                                                           diag, config)
     origin, shape = grid_for(lo - margin, hi + margin, spacing)
     if config.surface == "points":
         values = signed_distance_from_points(pts, nrm, origin, spacing, shape, config.k,
-                                             thin_walls=spacing < config.spacing * diag)
+                                             thin_walls=spacing < config.spacing * diag, deadline=deadline)
     else:
         nodes = grid_nodes(origin, spacing, shape)
         vertices, faces = poisson_mesh(pts, nrm, config.poisson_depth)

@@ -32,6 +32,7 @@ from polysim.stages.planes.assignment import _assign, _settle
 from polysim.stages.planes.config import PlaneConfig, Planes
 from polysim.stages.planes.fitting import (_compact, fit_plane, _Gate, _interior, _noise, _orient, _refit, residuals,
                                            robust_sigma)
+from polysim.util.deadline import Deadline
 from polysim.stages.planes.segments import _detection_context, _grow_segments, _merge, _merged_planes
 
 
@@ -95,7 +96,7 @@ def _planes_from_file(cloud: PointCloud, pts: np.ndarray, normals: np.ndarray,
 
 
 def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
-                   random_state: int | np.random.Generator | None = 0) -> Planes:
+                   random_state: int | np.random.Generator | None = 0, deadline: Deadline | None = None) -> Planes:
     """Detect the planes of ``cloud`` and label each point with its plane (-1 = outlier).
 
     Planes are oriented outward by the sign of the mean dot product of the point normals of their
@@ -103,6 +104,8 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
     joins a plane whose outward normal is within ``side_angle`` of its own, so the two sides of a
     thin plate and the faces at a crease never take each other's points. The result is
     deterministic for a given ``random_state`` and does not change when the cloud is scaled or moved.
+    Once ``deadline`` (the run's time limit) has expired, region growing keeps the faces it has
+    found (biggest first) and the rest of the stage (merging, assignment, refits) runs as usual.
     """
     if len(cloud) < 10 or not np.isfinite(cloud.points).all():
         raise PolysimError(f"{cloud.name}: need at least 10 finite points to extract planes, got {len(cloud)}")
@@ -120,7 +123,7 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
     else:
         sample = np.arange(n)
     ctx, eps = _detection_context(pts[sample], normals[sample], _signed(cloud, config), config)
-    labels, eqs = _merged_planes(ctx, *_grow_segments(ctx, eps, rng), eps)
+    labels, eqs = _merged_planes(ctx, *_grow_segments(ctx, eps, rng, deadline), eps)
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
     labels, eqs, eps = _settle(ctx, labels, eqs, eps)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from polysim.util.deadline import Deadline, expired
 from polysim.geometry.frames import plane_basis
 from polysim.io.normals import knn, unit_vectors
 from polysim.stages.planes.config import PlaneConfig
@@ -241,11 +242,13 @@ def _spacing(dist: np.ndarray) -> float:
     return 0.5 * float(np.sqrt(np.pi / k)) * float(np.median(dist[:, -1]))
 
 
-def _grow_segments(ctx: _Context, eps: float, rng: np.random.Generator) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _grow_segments(ctx: _Context, eps: float, rng: np.random.Generator,
+                   deadline: Deadline | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Region growing = connected components of the accepted k-NN edges between flat, same-side
     points (normals within θ, each end within ε of the other's tangent plane), then the planar
     segments of each region of at least the minimum support, biggest region first, and the
-    pieces: regions too small to be a plane alone (sample indices each)."""
+    pieces: regions too small to be a plane alone (sample indices each). Once ``deadline`` has
+    expired the remaining (smaller) regions are skipped: the biggest faces come first."""
     m = len(ctx.points)
     rows = np.repeat(np.arange(m), ctx.idx.shape[1])
     cols = ctx.idx.ravel()
@@ -265,6 +268,8 @@ def _grow_segments(ctx: _Context, eps: float, rng: np.random.Generator) -> tuple
     big = np.flatnonzero(sizes >= ctx.min_support)
     segments: list[np.ndarray] = []
     for r in big[np.argsort(-sizes[big], kind="stable")]:  # loop over regions (few)
+        if segments and expired(deadline):
+            return segments, []
         segments.extend(_segments_of_region(ctx, order[starts[r]:starts[r + 1]], eps, rng))
     # regions too small to be a plane alone may be pieces of one (the feet of a table's legs):
     # their points within ε of the plane through their centroid along their mean normal (a few
