@@ -117,3 +117,41 @@ def test_big_clouds_are_oriented_on_a_subsample_and_keep_their_sheets(monkeypatc
     assert outward_alone >= 0.98 and outward_spread >= outward_alone - 0.003
     again, _ = orientation_signs(cloud.points, raw, NormalConfig())
     assert np.array_equal(again, spread)  # strided, not random: the same every time
+
+
+def _noisy(name: str, noise: float, seed: int = 0):
+    solid = get_solid(name)
+    solid = solid.transformed(random_rigid_transform(1000 + seed, size=solid.diagonal))
+    return sample_surface(solid, 30000, noise, 0.01, random_state=seed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, noise", [("table", 0.01), ("chair", 0.01), ("u_channel", 0.01), ("thin_box", 0.003)])
+def test_auto_keeps_outward_normals_of_noisy_thin_sheets(name, noise):
+    """At 1 % noise the sheets of a 3 %-thick table top overlap (and at 0.3 % those of the 1 %
+    walls of thin_box); the patch orientation flipped about half of these exact normals. 'auto'
+    keeps them: they pass the clear outside votes."""
+    from polysim.geometry.cloud import PointCloud
+    from polysim.io import KEEP_EVIDENCE, prepare_cloud
+    from polysim.io.normals import outward_evidence
+
+    cloud = _noisy(name, noise)
+    assert outward_evidence(cloud.points, cloud.normals, NormalConfig()) >= KEEP_EVIDENCE
+    kept = prepare_cloud(PointCloud(cloud.points, cloud.normals, name=name))
+    assert kept.meta["normals"] == "file" and np.allclose(kept.normals, cloud.normals, atol=1e-12)
+    # the same lines inward, or with random signs, pass few (or about half) of the votes
+    assert outward_evidence(cloud.points, -cloud.normals, NormalConfig()) < 0.3
+    signs = np.random.default_rng(0).choice([-1.0, 1.0], len(cloud))
+    assert 0.3 < outward_evidence(cloud.points, cloud.normals * signs[:, None], NormalConfig()) < 0.7
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["cube.pwn", "test_points.vg", "toy_data.bvg", "city3d_building_12.ply"])
+def test_unoriented_file_normals_fail_the_outside_votes(data_dir, name):
+    """Files whose normals are unoriented (or partly inward) stay re-oriented."""
+    from polysim.io import KEEP_EVIDENCE, load, read_raw
+    from polysim.io.normals import outward_evidence
+
+    raw = read_raw(data_dir / name)
+    assert outward_evidence(raw.points, raw.normals, NormalConfig()) < KEEP_EVIDENCE - 0.15
+    assert load(data_dir / name).meta["normals"] == "file-reoriented"
