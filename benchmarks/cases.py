@@ -11,6 +11,9 @@ Grid (not the full cross product, which would be 12 solids x 3 x 3 x 3 = 324 clo
 - ``size``: every solid at 10k and 100k points at the judged noise/outliers.
 - ``real``: the files in ``../shared/data`` (meshes sampled to 30k points by ``polysim.io.load``).
 - ``scaling``: two solids from 10k to 1M points (judged noise/outliers), polysim only.
+- ``noise``: every solid at 0.3% and 1% noise (1% outliers, 30k points) on ``NOISE_REPLICAS`` more
+  clouds each (their own seeds and poses), so the noise targets of issue 17 are judged on three
+  clouds per solid and level with the ``base`` one; polysim only.
 - ``frontier``: the larger scenes of ``polysim.evaluation.shapes.FRONTIER`` (issue 17: tens of parts,
   thin walls) at 30k points, 0.3% and 1% noise at 1% outliers, polysim only; not judged.
 """
@@ -43,6 +46,8 @@ SCALING_SOLIDS = ("l_bracket", "table")
 SCALING_SIZES = (10_000, 30_000, 100_000, 300_000, 1_000_000)
 QUICK_SCALING_SIZES = (5_000, 10_000)
 FRONTIER_NOISES = (0.003, 0.01)
+NOISE_LEVELS = (0.003, 0.01)
+NOISE_REPLICAS = 2
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,7 @@ class Case:
 
     Attributes:
         id: unique name, also the seed source (``seed``).
-        group: "base", "size", "real", "frontier" or "scaling".
+        group: "base", "size", "noise", "real", "frontier" or "scaling".
         solid: the test solid's name (synthetic cases) or None.
         path: the data file's name in ``DATA_DIR`` (real cases) or None.
         n_points: points sampled (synthetic, and meshes) (count).
@@ -105,6 +110,12 @@ def synthetic_case(solid: str, n: int, noise: float, outliers: float, group: str
                 outliers=outliers, true_parts=get_solid(solid).part_count, judged=judged)
 
 
+def noise_replica(solid: str, noise: float, replica: int) -> Case:
+    """The ``replica``-th extra cloud of ``solid`` at ``noise`` (group "noise"; own id, so own seed)."""
+    case = synthetic_case(solid, BASE_POINTS, noise, JUDGED_OUTLIERS, "noise")
+    return dataclasses.replace(case, id=f"noise/{case.id}/r{replica}")
+
+
 #: Real files: (file, true part count or None, how the reference is obtained).
 REAL_FILES = (
     ("test_points.vg", 3, "test_mesh.ply"),
@@ -136,6 +147,9 @@ def all_cases(quick: bool = False) -> list[Case]:
     for name, parts, _ in REAL_FILES:
         if (DATA_DIR / name).exists():
             cases.append(Case(f"real/{name}", "real", path=name, n_points=BASE_POINTS, true_parts=parts))
+    for solid in SOLIDS:
+        for noise in NOISE_LEVELS:
+            cases += [noise_replica(solid, noise, r) for r in range(1, NOISE_REPLICAS + 1)]
     for solid in FRONTIER:
         for noise in FRONTIER_NOISES:
             cases.append(synthetic_case(solid, BASE_POINTS, noise, JUDGED_OUTLIERS, "frontier"))

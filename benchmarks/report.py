@@ -350,6 +350,29 @@ def fidelity_section(records, methods) -> list[str]:
     return lines
 
 
+def noise_section(records) -> list[str]:
+    """Per solid and noise level, over the ``base`` cloud and its ``noise`` replicas (30k points, 1%
+    outliers): exact count and min / mean IoU (issue 17: true count and IoU >= 0.95 at 1% noise)."""
+    from benchmarks.cases import NOISE_LEVELS
+
+    rs = [r for r in records if r["group"] in ("base", "noise") and r["base_method"] in POLYSIM and r["seed"] == 0
+          and r["noise"] in NOISE_LEVELS and r["outliers"] == 0.01 and r["n_points"] == 30_000]
+    if not any(r["group"] == "noise" for r in rs):
+        return []
+    rows = []
+    for m in POLYSIM:
+        for solid in sorted({r["solid"] for r in rs}):
+            for nz in NOISE_LEVELS:
+                mine = [r for r in rs if r["method"] == m and r["solid"] == solid and r["noise"] == nz]
+                if not mine:
+                    continue
+                ious = [r["iou"] if r["status"] == "ok" and r["iou"] is not None else 0.0 for r in mine]
+                rows.append([m, solid, f"{100 * nz:g}%", len(mine), _pct(_rate([r["exact_count"] for r in mine])) + "%",
+                             _fmt(min(ious)), _fmt(mean(ious))])
+    return ["## Noise (every solid, 3 clouds per level)", "",
+            _table(["method", "solid", "noise", "clouds", "exact count", "min IoU", "mean IoU"], rows), ""]
+
+
 def markdown(records, meta, targ, scal) -> str:
     methods = [m for m in POLYSIM + PEERS + ("oracle",) if any(r["method"] == m for r in records)]
     lines = ["# polysim benchmark", ""]
@@ -438,6 +461,8 @@ def markdown(records, meta, targ, scal) -> str:
         lines.append(_table(["method", "noise", "outliers", "cases", "exact count", "mean IoU", "min IoU",
                              "mean dist %", "median s"], rows))
         lines.append("")
+
+    lines += noise_section(records)
 
     if scal:
         lines.append("## Scaling (polysim, median over the scaling solids)")
