@@ -76,7 +76,7 @@ def priority(pair: tuple) -> tuple:
     elif peer:
         rank = 3 if method != "coacd-poisson" else (5 if case.judged else 7)
     else:
-        rank = 0 if case.judged else {"real": 1, "base": 2, "frontier": 2, "size": 4}[case.group]
+        rank = 0 if case.judged else {"real": 1, "base": 2, "noise": 3, "frontier": 2, "size": 4}[case.group]
     return (rank, case.group == "real" and peer, case.n_points if case.group == "scaling" else 0)
 
 
