@@ -53,7 +53,7 @@ class Config:
             fraction of its diagonal.
         time_limit: wall-clock seconds for the reconstruction once the input is read, or None
             for no limit. The clustering stage may use half of what is left when it starts; when
-            the budget runs out plane extraction keeps the faces it has grown (biggest first), the
+            the budget runs out plane extraction skips its smallest regions, the
             target volume keeps its default grid and ends its band vote early, the EA returns its best individual so far and the exact solver
             stops splitting cells, growing candidates and searching covers, keeping what it has
             (in the clustering stage as in the polytope search); the run says "time limit reached" (``progress.message``,

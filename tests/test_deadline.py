@@ -134,7 +134,7 @@ def test_target_volume_band_vote_stops_at_the_deadline_and_stays_usable():
     assert 0.95 < same < 1.0  # the unvoted band nodes took their nearest voted node's sign
 
 
-def test_plane_extraction_keeps_the_biggest_faces_at_the_deadline():
+def test_plane_extraction_skips_the_smallest_regions_at_the_deadline():
     from polysim.stages.planes import extract_planes
 
     sample = sample_surface(get_solid("staircase"), 12000, 0.001, random_state=2)
@@ -143,10 +143,9 @@ def test_plane_extraction_keeps_the_biggest_faces_at_the_deadline():
     spent = Deadline(1.0, Ticks())
     cut = extract_planes(cloud, deadline=spent)
     assert spent.hit
-    assert 1 <= len(cut) < len(free) / 2 and len(free) >= 20
-    # the faces kept are the biggest ones: their supports are at least the median free support
-    free_support = np.bincount(free.labels[free.labels >= 0])
-    assert np.bincount(cut.labels[cut.labels >= 0]).max() >= np.median(free_support)
+    assert len(cut) < len(free) and len(free) >= 20
+    # the regions skipped are the smallest: the planes kept still label most of the points
+    assert np.mean(cut.labels >= 0) >= 0.8 * np.mean(free.labels >= 0)
 
 
 def test_pipeline_hands_the_time_limit_to_planes_and_volume(monkeypatch):

@@ -104,8 +104,9 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
     joins a plane whose outward normal is within ``side_angle`` of its own, so the two sides of a
     thin plate and the faces at a crease never take each other's points. The result is
     deterministic for a given ``random_state`` and does not change when the cloud is scaled or moved.
-    Once ``deadline`` (the run's time limit) has expired, region growing keeps the faces it has
-    found (biggest first) and the rest of the stage (merging, assignment, refits) runs as usual.
+    Once ``deadline`` (the run's time limit) has expired, region growing skips the smallest
+    regions (under 1 % of the points) and the rest of the stage (merging, assignment, refits)
+    runs as usual.
     """
     if len(cloud) < 10 or not np.isfinite(cloud.points).all():
         raise PolysimError(f"{cloud.name}: need at least 10 finite points to extract planes, got {len(cloud)}")

@@ -242,13 +242,19 @@ def _spacing(dist: np.ndarray) -> float:
     return 0.5 * float(np.sqrt(np.pi / k)) * float(np.median(dist[:, -1]))
 
 
+#: At the time limit, region growing skips the regions holding less than this share of the points
+#: of all regions (the long tail of small faces of a many-plane object).
+DEADLINE_SHARE = 0.01
+
+
 def _grow_segments(ctx: _Context, eps: float, rng: np.random.Generator,
                    deadline: Deadline | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Region growing = connected components of the accepted k-NN edges between flat, same-side
     points (normals within θ, each end within ε of the other's tangent plane), then the planar
     segments of each region of at least the minimum support, biggest region first, and the
     pieces: regions too small to be a plane alone (sample indices each). Once ``deadline`` has
-    expired the remaining (smaller) regions are skipped: the biggest faces come first."""
+    expired, regions holding less than ``DEADLINE_SHARE`` of the points of all regions are
+    skipped: the long tail of small faces, not the faces that bound the object."""
     m = len(ctx.points)
     rows = np.repeat(np.arange(m), ctx.idx.shape[1])
     cols = ctx.idx.ravel()
@@ -267,8 +273,9 @@ def _grow_segments(ctx: _Context, eps: float, rng: np.random.Generator,
     starts = np.searchsorted(region[order], np.arange(m + 1))
     big = np.flatnonzero(sizes >= ctx.min_support)
     segments: list[np.ndarray] = []
+    tail = DEADLINE_SHARE * float(sizes[big].sum())
     for r in big[np.argsort(-sizes[big], kind="stable")]:  # loop over regions (few)
-        if segments and expired(deadline):
+        if sizes[r] < tail and expired(deadline):
             return segments, []
         segments.extend(_segments_of_region(ctx, order[starts[r]:starts[r + 1]], eps, rng))
     # regions too small to be a plane alone may be pieces of one (the feet of a table's legs):
