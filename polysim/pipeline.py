@@ -297,13 +297,17 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
     if not result.hulls:
         raise PolysimError(f"{path}: no convex part fits the mesh")
     parts = [(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(result.hulls)]
-    cloud = PointCloud(solid.surface, solid.surface_normals, name=solid.name,
+    # the input the parts answer to is the solid's boundary: samples of faces inside it (a visual
+    # mesh's internal walls, overlapping bodies) are covered by the parts, not on their surface
+    on = solid.boundary if solid.boundary.any() else np.ones(len(solid.surface), dtype=bool)
+    cloud = PointCloud(solid.surface[on], solid.surface_normals[on], name=solid.name,
                        meta={"source": "mesh", "mesh_vertices": solid.vertices, "mesh_faces": solid.faces})
     target = solid_target(solid.inside, solid.origin, solid.spacing)
-    with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid
+    with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid; the
+        # fit band is the tolerance the user asked for, as a cloud's is its noise (limits grow with it)
         fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], cloud,
-                           target=(target, 0.0), mesh_inside=solid.inside)
-    planes = Planes(np.asarray(solid.planes), np.full(len(solid.surface), -1, dtype=np.int64))
+                           target=(target, float(settings.tolerance) * float(cloud.diagonal)), mesh_inside=solid.inside)
+    planes = Planes(np.asarray(solid.planes), np.full(len(cloud), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
     scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}
     return dict(

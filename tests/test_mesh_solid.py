@@ -105,3 +105,19 @@ def test_same_mesh_gives_the_same_bytes(data_dir):
     first = reconstruct(data_dir / "cubes.off", config).to_json()
     assert first == reconstruct(data_dir / "cubes.off", config).to_json()
     assert len(reconstruct(data_dir / "cubes.off", config).polytopes) == 2
+
+
+def test_fidelity_answers_to_the_solids_boundary_not_to_faces_inside_it(tmp_path):
+    """A visual mesh with an internal wall (a disc across a sphere): the wall's samples lie inside
+    the parts, so they are not input the parts' surface must reach."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    ring = np.column_stack([0.8 * np.cos(np.linspace(0, 2 * np.pi, 13)[:-1]),
+                            0.8 * np.sin(np.linspace(0, 2 * np.pi, 13)[:-1]), np.zeros(12)])
+    disc = np.vstack([[0.0, 0.0, 0.0], ring])
+    fan = np.array([[0, 1 + i, 1 + (i + 1) % 12] for i in range(12)]) + len(sphere.vertices)
+    path = tmp_path / "walled.ply"
+    trimesh.Trimesh(np.vstack([sphere.vertices, disc]), np.vstack([sphere.faces, fan]), process=False).export(path)
+    rec = reconstruct(path)
+    radii = np.linalg.norm(rec.cloud.points, axis=1)
+    assert radii.min() > 0.95  # the disc's samples (radius <= 0.8) are not the input
+    assert rec.fidelity.passed, rec.fidelity.failures
