@@ -261,7 +261,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
-        fidelity = measure([p.mesh() for p in parts], cloud, target=(target, float(structured.epsilon)))
+        # a target cut short by the time limit is no measure of the parts: then judge against a whole one
+        fidelity = measure([p.mesh() for p in parts], cloud,
+                           target=None if deadline.hit else (target, float(structured.epsilon)))
         fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
     if not sampled["downsampled"]:
         out_cloud = given

@@ -3,6 +3,8 @@ never exceeded, flat meshes split along their own faces, curved ones within the 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -121,3 +123,27 @@ def test_fidelity_answers_to_the_solids_boundary_not_to_faces_inside_it(tmp_path
     radii = np.linalg.norm(rec.cloud.points, axis=1)
     assert radii.min() > 0.95  # the disc's samples (radius <= 0.8) are not the input
     assert rec.fidelity.passed, rec.fidelity.failures
+
+
+@pytest.mark.slow
+def test_a_solid_does_not_depend_on_what_the_process_read_before():
+    """libigl's winding numbers vary in their last bits from call to call; the faces inside
+    lego_vhacd's solid (both sides read 1) took their outward side from that noise, so a batch
+    worker's output depended on the items it had run before."""
+    import dataclasses
+
+    import pybullet_data
+
+    from polysim.io.mesh_solid import load_mesh_solid
+
+    data = Path(pybullet_data.getDataPath())
+
+    def arrays(solid):
+        return {f.name: getattr(solid, f.name) for f in dataclasses.fields(solid)
+                if isinstance(getattr(solid, f.name), np.ndarray)}
+
+    first = arrays(load_mesh_solid(data / "lego" / "lego_vhacd.obj"))
+    load_mesh_solid(data / "objects" / "mug_col.obj")
+    again = arrays(load_mesh_solid(data / "lego" / "lego_vhacd.obj"))
+    for name, value in first.items():
+        assert np.array_equal(value, again[name]), name

@@ -484,6 +484,18 @@ def test_npy_pickles_are_never_loaded(tmp_path):
             load(tmp_path / name)
 
 
+def test_an_npz_needing_a_newer_zip_version_is_a_one_line_error(tmp_path):
+    """zipfile raises NotImplementedError for an archive that asks for a zip version it lacks
+    (found by the mutation fuzz: a central directory claiming version 6.4)."""
+    out = io.BytesIO()
+    np.savez(out, points=np.random.default_rng(0).random((20, 3)))
+    data = bytearray(out.getvalue())
+    data[data.find(b"PK\x01\x02") + 6] = 64  # the central directory's "version needed to extract"
+    (tmp_path / "v64.npz").write_bytes(bytes(data))
+    with pytest.raises(PolysimError, match="v64.npz: not a valid .npz archive: zip file version 6.4"):
+        load(tmp_path / "v64.npz")
+
+
 def test_the_memory_guard_is_armed(guarded):
     """Under the fuzz's address-space limit an allocation of twice the margin fails (so the
     'not enough memory' check above would catch a reader that tried one)."""

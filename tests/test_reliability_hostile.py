@@ -204,12 +204,13 @@ def _visible(folder: Path) -> list[Path]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("marker", ["[preview]", "[check]"])
+# a log gets one "[stage] done" line per stage: the line of the stage before is the cue
+@pytest.mark.parametrize("marker", ["[export]", "[preview]"], ids=["in-preview", "in-check"])
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL], ids=["TERM", "INT", "KILL"])
 def test_a_run_stopped_in_the_preview_or_the_check_leaves_nothing(scan, tmp_path, sig, marker):
     out = tmp_path / "out"
     code, err = _interrupt(_polysim("reconstruct", scan, "-o", out), sig, marker)
-    if code == 0:  # the stage was quicker than the signal: then the whole run is there, never a part
+    if out.exists():  # the stage was quicker than the signal: then the whole run is there, never a part
         assert {p.suffix for p in _visible(out)} >= {".json", ".png", ".xml", ".urdf", ".glb", ".obj"}
         return
     assert code == {signal.SIGTERM: 143, signal.SIGINT: 130}.get(sig, -sig), err

@@ -69,7 +69,7 @@ def read_npz(path: Path) -> RawCloud:
     """``points`` (n, 3) [+ ``normals`` (n, 3)], or else the first array read like an .npy."""
     try:
         archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as exc:
+    except (zipfile.BadZipFile, OSError, NotImplementedError) as exc:  # a zip feature the module lacks
         raise fail(path, f"not a valid .npz archive: {exc}") from None
     with archive:
         members = {info.filename.removesuffix(".npy"): info for info in archive.infolist()}
