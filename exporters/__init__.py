@@ -8,8 +8,10 @@ hand-made) can be exported::
     export(read_parts("link2_vhacd.obj"), "out/", "link2", options=ExportOptions(mass=1.2))
 
 A format is one module of this package named after it, exposing ``PART_FILES`` (whether it refers
-to the shared ``assets/<name>_partNN`` mesh files), ``planned(base, outdir, options)`` (the files it
-will write) and ``write(prepared, outdir, options)``; ``FORMATS`` below lists them, in writing order.
+to the shared ``assets/<name>_partNN`` mesh files and the visual's OBJ+MTL), ``TEXTURE_FILES``
+(whether it refers to the shared ``assets/<name>_texNN.png`` textures), ``planned(base, outdir,
+options)`` (the files it will write) and ``write(prepared, outdir, options)``; ``FORMATS`` below
+lists them, in writing order. The shared files are written once, by :func:`export`.
 """
 
 from __future__ import annotations
@@ -62,18 +64,19 @@ def planned_files(outdir, name: str, formats: Sequence[str], options: ExportOpti
     outdir = Path(outdir)
     base = safe_name(name) if prepared is None else prepared.base
     paths = [path for fmt in formats for path in FORMATS[fmt].planned(base, outdir, options)]
-    if any(FORMATS[fmt].PART_FILES for fmt in formats):
-        if prepared is None:
-            own = re.compile(rf"{re.escape(base)}_(part\d+\.{options.mesh_format}|visual(\d+)?\.(obj|mtl)|tex\d+\.png)")
+    meshes = any(FORMATS[fmt].PART_FILES for fmt in formats)
+    textures = any(FORMATS[fmt].TEXTURE_FILES for fmt in formats)
+    if prepared is None:
+        kinds = [rf"part\d+\.{options.mesh_format}", r"visual(\d+)?\.(obj|mtl)"] if meshes else []
+        kinds += [r"tex\d+\.png"] if textures else []
+        if kinds:
+            own = re.compile(rf"{re.escape(base)}_({'|'.join(kinds)})")
             paths += sorted(p for p in (outdir / ASSETS).glob(f"{base}_*") if own.fullmatch(p.name))
-        else:
+    else:
+        if meshes:
             paths += [outdir / a for a in prepared.asset_files(options.mesh_format)]
             paths += [outdir / a for a in prepared.visual_files()]
-    elif "usd" in formats:  # the stage embeds its meshes but refers to its textures
-        if prepared is None:
-            paths += sorted(p for p in (outdir / ASSETS).glob(f"{base}_tex*.png")
-                            if re.fullmatch(rf"{re.escape(base)}_tex\d+\.png", p.name))
-        else:
+        if textures:
             paths += [outdir / a for a in prepared.texture_files()]
     if options.package:
         paths += manifest_to_write(outdir, options.package)
@@ -102,12 +105,16 @@ def export(
         print(f"polysim: warning: {line}", file=sys.stderr)
     check_writable(planned_files(outdir, name, formats, options, prep), options.overwrite, outdir)
     shared = any(FORMATS[fmt].PART_FILES for fmt in formats)
+    textures = any(FORMATS[fmt].TEXTURE_FILES for fmt in formats)
     # an older run's part files beyond the new count go too: the folder never mixes two runs
     stale = planned_files(outdir, name, formats, options) if options.overwrite else []
     manifests = manifest_to_write(outdir, options.package) if options.package else []
     with staged_output(outdir, stale) as stage:  # all files appear together, or none
         if shared:
             write_part_files(prep, stage, options.mesh_format)
+        if textures:
+            for rel, data in prep.texture_files().items():
+                atomic_write(stage / rel, data)
         written: dict[str, Path] = {}
         for fmt in formats:
             written.update(FORMATS[fmt].write(prep, stage, options))

@@ -58,12 +58,12 @@ class Prepared:
                 for piece, texture in zip(self.visual, self.textures) if texture is not None}
 
     def visual_files(self) -> dict[str, bytes]:
-        """The visual's files relative to the output folder (OBJ + MTL per piece, one PNG per
-        distinct texture) and their bytes."""
+        """The visual's meshes relative to the output folder (OBJ + MTL per piece; the textures
+        they name are :meth:`texture_files`) and their bytes."""
         files = {}
         for name, piece, texture in zip(self.visual_names, self.visual, self.textures):
             files.update({f"{ASSETS}/{rel}": data for rel, data in obj_files(name, piece, texture).items()})
-        return {**files, **self.texture_files()}
+        return files
 
 
 def prepare(parts: Sequence[trimesh.Trimesh], name: str, options: ExportOptions) -> Prepared:

@@ -30,8 +30,9 @@ _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 _FLOAT, _UNSIGNED_INT = 5126, 5125
 
 
-#: The .glb embeds its meshes: no part files.
+#: The .glb embeds its meshes and textures: no shared files.
 PART_FILES = False
+TEXTURE_FILES = False
 
 
 def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:

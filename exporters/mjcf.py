@@ -27,8 +27,9 @@ from .files import atomic_write
 from .options import ExportOptions
 
 
-#: This format refers to the shared part files ``assets/<base>_partNN.<mesh_format>``.
+#: This format refers to the shared part files ``assets/<base>_partNN.<mesh_format>`` and textures.
 PART_FILES = True
+TEXTURE_FILES = True
 #: The prefix the scene file attaches the object with (names in the scene are ``scene/<name>``).
 SCENE_PREFIX = "scene/"
 

@@ -14,8 +14,9 @@ from .files import atomic_write
 from .options import ExportOptions
 
 
-#: This format refers to the shared part files ``assets/<base>_partNN.<mesh_format>``.
+#: This format refers to the shared part files ``assets/<base>_partNN.<mesh_format>`` and textures.
 PART_FILES = True
+TEXTURE_FILES = True
 
 
 def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:

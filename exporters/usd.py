@@ -23,6 +23,8 @@ from .options import ExportOptions
 
 #: The stage embeds its meshes: no part files.
 PART_FILES = False
+#: ... but refers to the shared texture files.
+TEXTURE_FILES = True
 
 
 def planned(base: str, outdir: Path, options: ExportOptions) -> list[Path]:
@@ -139,9 +141,8 @@ def _look(stage, path: str, rgba, texture: str | None):
 
 
 def write(prep: Prepared, outdir: Path, options: ExportOptions) -> dict[str, Path]:
-    """Write ``<name>.usda`` and the textures it refers to; returns ``{"usd": path}``."""
+    """Write ``<name>.usda`` (its textures are shared files, written by ``exporters.export``);
+    returns ``{"usd": path}``."""
     path = Path(outdir) / f"{prep.base}.usda"
-    for rel, data in prep.texture_files().items():
-        atomic_write(Path(outdir) / rel, data)
     atomic_write(path, usda_text(prep, options))
     return {"usd": path}

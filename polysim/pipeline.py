@@ -198,7 +198,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         given = load_input(cloud_or_path, config.normals, estimate_missing=False)
         thinned = config.max_points is not None and len(given) > config.max_points
         if given.normals is None and not thinned:
-            given = io.prepare_cloud(given, config=config.normals)
+            given = io.fill_normals(given, config.normals)
         # Every stage works on the cloud centred and scaled to a unit diagonal, so results do not
         # depend on units or position (×1e12, an offset of 1e12); parts are mapped back at the end.
         cloud, centre, scale = unit_frame(given)
@@ -211,7 +211,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                          f"(voxel {sampled['cell_fraction']:.2g} of the diagonal; max_points {config.max_points})")
     if cloud.normals is None:  # estimated at the density the stages work at: on a dense noisy cloud a
         with progress.stage("normals"):  # point's k neighbours span less than the noise
-            cloud = io.prepare_cloud(cloud, config=config.normals)
+            cloud = io.fill_normals(cloud, config.normals)
     diagonal = cloud.diagonal
     with progress.stage("planes"):
         planes = extract_planes(cloud, config.planes, random_state=rng, deadline=deadline)
@@ -239,6 +239,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                   extra, deadline)
         target = (problems[0].volume if problems and config.volume.source == "object"
                   else object_target(structured, extra, config.volume, diagonal, deadline))
+    target_cut = deadline.hit  # the volume stages stop early once the limit has passed
     with progress.stage("polytopes"):
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
         if not candidates and deadline.hit:  # cut short with nothing: the EA's first guess at the object
@@ -263,7 +264,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
         # a target cut short by the time limit is no measure of the parts: then judge against a whole one
         fidelity = measure([p.mesh() for p in parts], cloud,
-                           target=None if deadline.hit else (target, float(structured.epsilon)))
+                           target=None if target_cut else (target, float(structured.epsilon)))
         fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
     if not sampled["downsampled"]:
         out_cloud = given

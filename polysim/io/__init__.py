@@ -28,6 +28,8 @@ and replaced, so the cloud covers only the union's visible surface (``meta["buri
 
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +130,13 @@ def prepare_cloud(cloud: PointCloud, *, normals: str = "auto", k: int = 16,
     points, file_normals, labels = _valid_rows(cloud.name, RawCloud(cloud.points, cloud.normals, cloud.plane_labels))
     oriented, how = _normals(points, file_normals, normals, config or NormalConfig(k=k), not estimate_missing)
     return PointCloud(points, oriented, labels, cloud.plane_equations, cloud.name, {**cloud.meta, "normals": how})
+
+
+def fill_normals(cloud: PointCloud, config: NormalConfig | None = None) -> PointCloud:
+    """A checked cloud (as :func:`load` or :func:`prepare_cloud` return it with ``estimate_missing``
+    False) with its missing normals estimated and oriented outward; its rows are not checked again."""
+    oriented, how = _normals(cloud.points, None, "auto", config or NormalConfig())
+    return dataclasses.replace(cloud, normals=oriented, meta={**cloud.meta, "normals": how})
 
 
 def check_solid_extent(name: Path | str, points: np.ndarray) -> None:
