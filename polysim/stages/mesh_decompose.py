@@ -2,7 +2,8 @@
 
 Approximate convex decomposition on the winding-number solid (``polysim.io.mesh_solid``): the
 piece whose hull disagrees most with the solid is cut by a plane, repeatedly, until every piece's
-hull is within ``tolerance`` of the solid (or ``max_parts`` is reached). Cut candidates are the
+hull is within ``tolerance`` of the solid (or ``max_parts`` is reached); on a closed mesh a hull
+must also hold at most ``gap_share`` of its volume over concave stretches of the surface. Cut candidates are the
 mesh's own coplanar face groups (so flat-faced meshes split exactly along their faces) and
 axis-aligned planes through the piece; the cut that minimises the two hulls' total volume wins.
 Each part is the convex hull of its piece's surface points and its cut sections, reduced to at most
@@ -26,6 +27,8 @@ from polysim.io.mesh_solid import MeshSolid
 
 #: Surface points this close to a cut plane (fraction of the diagonal) go to their solid's side.
 ON_PLANE = 1e-6
+#: Points may lie this far (fraction of the tolerance) outside a fitted hull (``fit_hull``'s stop).
+FIT_SLACK = 0.1
 #: Physics engines' limit on triangles per convex hull (PhysX); 2·V − 4 triangles for V vertices.
 MAX_HULL_FACES = 255
 
@@ -45,6 +48,11 @@ class DecomposeConfig:
         plane_cuts: the mesh's own planes tried at each split, largest first (count).
         score_points: surface points used to score a cut (count; a fixed stride subsample).
         merge: merge neighbouring parts whose joint hull stays within the tolerance.
+        gap_share: on a closed (watertight) mesh, largest share of a part's volume that may lie
+            between it and concave stretches of the mesh's surface (fraction; None: not limited).
+            A thin part bridging a wide shallow concavity is within the distance tolerance yet
+            holds much empty volume; open meshes' solids are a winding-number guess whose volume
+            is no measure, so there only the tolerance applies.
     """
 
     tolerance: float = 0.02
@@ -55,6 +63,7 @@ class DecomposeConfig:
     plane_cuts: int = 12
     score_points: int = 1500
     merge: bool = True
+    gap_share: float | None = 0.015
 
     def __post_init__(self) -> None:
         if not (isinstance(self.tolerance, (int, float)) and 0.0 < self.tolerance < 1.0):
@@ -63,6 +72,8 @@ class DecomposeConfig:
             raise PolysimError(f"config: max_hull_vertices must be an integer >= 4, got {self.max_hull_vertices!r}")
         if not (isinstance(self.max_hull_faces, int) and 4 <= self.max_hull_faces <= MAX_HULL_FACES):
             raise PolysimError(f"config: max_hull_faces must be an integer in [4, {MAX_HULL_FACES}], got {self.max_hull_faces!r}")
+        if self.gap_share is not None and not (isinstance(self.gap_share, (int, float)) and 0.0 < self.gap_share < 1.0):
+            raise PolysimError(f"config: gap_share must be a fraction in (0, 1) or None, got {self.gap_share!r}")
         if self.max_parts is not None and not (isinstance(self.max_parts, int) and self.max_parts >= 1):
             raise PolysimError(f"config: max_parts must be a positive integer or None, got {self.max_parts!r}")
 
@@ -72,7 +83,8 @@ class Hull:
     """One convex part: (m, 3) vertices, (f, 3) outward triangles, (k, 4) facet planes
     ``n·x <= d``; ``error`` its disagreement with the solid (input units), found at ``worst``;
     ``budget_cost`` the largest distance of a hull point outside the reduced hull (0 when the
-    vertex budget did not bind)."""
+    vertex budget did not bind); ``gap`` the volume it holds over concave stretches of the
+    solid's boundary (``_Decomposer.gap_volume``, input units cubed; 0 when not measured)."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -81,6 +93,7 @@ class Hull:
     budget_cost: float
     volume: float
     worst: np.ndarray | None = None
+    gap: float = 0.0
 
 
 @dataclass
@@ -205,6 +218,28 @@ class _Decomposer:
         far = np.flatnonzero((dist > solid.spacing + 0.25 * self.tol) & coarse.reshape(-1))
         self.far = np.zeros(solid.inside.shape, dtype=np.float32)  # distance to the solid at those cells, else 0
         self.far.reshape(-1)[far] = dist[far]
+        # closed meshes: their volume is what fidelity measures, so a part's gap counts too
+        self.gap_share = config.gap_share if solid.info.get("watertight") else None
+        self.point_area = float(solid.info.get("area", 0.0)) / max(len(solid.surface), 1)
+
+    def gap_volume(self, piece: _Piece, planes: np.ndarray, stride: int = 1) -> float:
+        """Volume between the part and the piece's true boundary where that dips inside it: each
+        (``stride``-th) boundary point's depth beyond the hull fit's own slack times the surface
+        area it stands for (input units cubed). Exact where the grid is not: a shallow gap over a
+        wide concave stretch holds a large share of a thin part's volume."""
+        if not len(piece.surface):
+            return 0.0
+        surface = piece.surface[::stride][piece.boundary[::stride]]
+        depth = -(surface @ planes[:, :3].T - planes[:, 3]).max(axis=1) - FIT_SLACK * self.tol
+        return float(np.clip(depth, 0.0, None).sum()) * self.point_area * stride
+
+    def badness(self, hull: Hull) -> float:
+        """How far a part is from acceptable: over 1 when its error exceeds the tolerance or its
+        empty volume exceeds its share of the part's volume."""
+        bad = hull.error / self.tol
+        if self.gap_share is not None:
+            bad = max(bad, hull.gap / (self.gap_share * max(hull.volume, 1e-300)))
+        return bad
 
     def centres(self, flat: np.ndarray) -> np.ndarray:
         return self.solid.cell_centres(np.column_stack(np.unravel_index(flat, tuple(self.shape))))
@@ -218,10 +253,11 @@ class _Decomposer:
             pts = np.vstack([piece.surface, piece.section]) if len(piece.section) else piece.surface
         if len(pts) < 4:
             pts = np.vstack([pts, piece.cells])
-        chosen, cost = fit_hull(pts, self.config.max_hull_vertices, 0.1 * self.tol, self.config.max_hull_faces)
+        chosen, cost = fit_hull(pts, self.config.max_hull_vertices, FIT_SLACK * self.tol, self.config.max_hull_faces)
         verts, faces, planes, volume = _hull_mesh(chosen, s.diagonal)
         error, worst = self.error(piece, planes, verts.min(axis=0), verts.max(axis=0), stride)
-        return Hull(verts, faces, planes, error, cost, volume, worst)
+        gap = self.gap_volume(piece, planes, stride) if self.gap_share is not None else 0.0
+        return Hull(verts, faces, planes, error, cost, volume, worst, gap)
 
     def error(self, piece: _Piece, planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
               stride: int = 1) -> tuple[float, np.ndarray | None]:
@@ -343,13 +379,13 @@ class _Decomposer:
         root = _Piece(self.solid.surface, self.solid.surface_normals, self.solid.boundary, np.zeros((0, 3)), cells)
         root.hull = self.hull_of(root)
         done: list[_Piece] = []
-        heap = [(-root.hull.error, 0, root)]
+        heap = [(-self.badness(root.hull), 0, root)]
         counter = 1
         max_parts = self.config.max_parts
         bound = "tolerance"
         while heap:
             err, _, piece = heap[0]
-            if -err <= self.tol:
+            if -err <= 1.0:
                 break
             if max_parts is not None and len(heap) + len(done) >= max_parts:
                 bound = "max_parts"
@@ -363,7 +399,7 @@ class _Decomposer:
                 if len(child.cells) == 0 and len(child.surface) < 4:
                     continue
                 child.hull = self.hull_of(child)
-                heapq.heappush(heap, (-child.hull.error, counter, child))
+                heapq.heappush(heap, (-self.badness(child.hull), counter, child))
                 counter += 1
         pieces = done + [p for _, _, p in sorted(heap, key=lambda t: t[1])]
         if self.config.merge:
@@ -410,8 +446,11 @@ class _Decomposer:
             full = np.column_stack([full[:, :3], -full[:, 3]])
             if self.error(joint, full, points.min(axis=0), points.max(axis=0), stride)[0] > 1.25 * self.tol:
                 return
+            if (self.gap_share is not None
+                    and self.gap_volume(joint, full, stride) > 1.25 * self.gap_share * ConvexHull(points).volume):
+                return
             joint.hull = self.hull_of(joint, points, stride)
-            if joint.hull.error <= self.tol:
+            if self.badness(joint.hull) <= 1.0:
                 joints[(i, j)] = joint
 
         keys = sorted(alive)
@@ -420,10 +459,10 @@ class _Decomposer:
                 consider(i, j)
         next_key = len(pieces)
         while joints:
-            (i, j), joint = min(joints.items(), key=lambda kv: (kv[1].hull.error, kv[0]))
+            (i, j), joint = min(joints.items(), key=lambda kv: (self.badness(kv[1].hull), kv[0]))
             joints = {k: v for k, v in joints.items() if not set(k) & {i, j}}
             joint.hull = self.hull_of(joint)
-            if joint.hull.error > self.tol:  # the screen was optimistic: keep the two parts
+            if self.badness(joint.hull) > 1.0:  # the screen was optimistic: keep the two parts
                 continue
             del alive[i], alive[j]
             alive[next_key] = joint
