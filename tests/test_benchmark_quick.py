@@ -104,3 +104,25 @@ def test_pc93_reference_is_the_h_shape(data_dir):
 
     assert union_mesh(parts).volume == pytest.approx(2 * 25 * 25 * 99 + 25 * 25 * 27)
     assert cases.pc93_reference(data_dir / "PC93_implicit.txt", points + [0.0, 0.0, 5.0]) is None
+
+
+def test_mesh_bars_count_each_judged_bar():
+    """bench_meshes' bars: a watertight IoU miss, an open-mesh distance win and the parts share are counted."""
+    from benchmarks.bench_meshes import bars
+
+    def cell(parts, iou, surface, verts=20):
+        return {"parts": parts, "iou": iou, "surface": surface, "max_vertices": verts, "max_faces": 36,
+                "cpu_s": 2.0, "seconds": 3.0, "rss_mb": 100.0}
+
+    rows = [
+        {"name": "a", "watertight": True, "p": cell(2, 0.93, 0.01), "c": cell(3, 0.96, 0.01)},
+        {"name": "b", "watertight": True, "p": cell(1, 0.96, 0.01), "c": cell(1, 0.96, 0.01)},
+        {"name": "c", "watertight": False, "p": cell(9, 0.5, 0.002, verts=70), "c": cell(4, 0.9, 0.005)},
+        {"name": "d", "watertight": False, "p": {"error": "timeout"}, "c": cell(4, 0.9, 0.005)},
+    ]
+    text = bars(rows, "p", "c")
+    assert "on the 3 meshes both finished (polysim failed on d)" in text
+    assert "IoU >= CoACD - 0.01 and >= 0.9: 1/2; miss a 0.930 vs 0.960" in text
+    assert "surface distance <= CoACD's: 1/1" in text
+    assert "parts <= CoACD's: 2/3 = 67% (bar 80%); more on c 9 vs 4" in text
+    assert "within 64 vertices and 255 faces: 2/3" in text
