@@ -39,12 +39,17 @@ from polysim.stages.mesh_decompose import decompose, inside_fraction
 from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
 from polysim.geometry.frames import planes_from_unit_frame, unit_frame
-from polysim.util.deadline import Deadline
+from polysim.util.deadline import Deadline, portion
 from polysim.stages.volume import TargetVolume, solid_target
 from polysim.util.progress import Progress
 
 #: The part of the remaining time limit the clustering stage may use; the polytope search gets the rest.
 CLUSTERING_SHARE = 0.5
+#: Under a time limit the polytope search may spend this share of what is left, so the filter and
+#: the fidelity measure after it end within the limit too.
+SEARCH_SHARE = 0.75
+#: A run past its time limit measures fidelity on this many of its points (a seeded subsample).
+FIDELITY_POINTS_AT_LIMIT = 10_000
 
 __all__ = ["Config", "Part", "Reconstruction", "load_input", "reconstruct"]
 
@@ -241,7 +246,10 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                   else object_target(structured, extra, config.volume, diagonal, deadline))
     target_cut = deadline.hit  # the volume stages stop early once the limit has passed
     with progress.stage("polytopes"):
-        candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
+        search = portion(deadline, SEARCH_SHARE)
+        candidates = [c for p in problems for c in solver.run(p, config, rng, progress, search)]
+        if search is not None:
+            deadline.absorb(search)
         if not candidates and deadline.hit:  # cut short with nothing: the EA's first guess at the object
             whole = problems[0] if len(problems) == 1 else merge_problems(problems)
             candidates = SOLVERS["ea"].run(whole, config, rng, progress, deadline)
@@ -263,9 +271,13 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
         # a target cut short by the time limit is no measure of the parts: then judge against a whole one
-        fidelity = measure([p.mesh() for p in parts], cloud,
+        judged = cloud
+        if deadline.hit and len(cloud) > FIDELITY_POINTS_AT_LIMIT:  # its cost grows with the points
+            judged = cloud.subset(np.sort(rng.choice(len(cloud), FIDELITY_POINTS_AT_LIMIT, replace=False)))
+        fidelity = measure([p.mesh() for p in parts], judged,
                            target=None if target_cut else (target, float(structured.epsilon)))
-        fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
+        fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale,
+                                       distances=fidelity.distances if judged is cloud else None)
     if not sampled["downsampled"]:
         out_cloud = given
     else:

@@ -177,3 +177,62 @@ def test_pipeline_hands_the_time_limit_to_planes_and_volume(monkeypatch):
     assert seen["planes"] and seen["volume"]
     assert seen["spacing"] == pytest.approx(Config().volume.spacing)  # the stages' frame has a unit diagonal
     assert result.info["time_limit_reached"] and result.polytopes
+
+
+def test_candidate_growth_stops_within_a_growth_at_the_deadline(staircase_problem, monkeypatch):
+    """A single growth over many straddling cells can be long: once the limit is spent no further
+    hull is evaluated, even in the middle of the first growth."""
+    from polysim.solvers.exact import candidates as cand_module
+    from polysim.solvers.exact.arrangement import build_arrangement
+    from polysim.solvers.exact.config import ExactConfig
+    from polysim.solvers.exact.labelling import label_cells
+
+    config = ExactConfig()
+    arr = build_arrangement(staircase_problem, config)
+    labels = label_cells(arr, config.inside_fraction, config.min_points)
+    seeds = np.flatnonzero(labels.inside)
+    calls = []
+    hull = cand_module._Evaluator.hull
+    monkeypatch.setattr(cand_module._Evaluator, "hull", lambda self, members: calls.append(1) or hull(self, members))
+    free = cand_module.generate_candidates(arr, labels, seeds, config.max_outside)
+    total = len(calls)
+    calls.clear()
+    clock = Ticks()
+    deadline = Deadline(4.0, clock)  # creation plus three readings: spent inside the first growth
+    cut = cand_module.generate_candidates(arr, labels, seeds, config.max_outside, deadline)
+    assert deadline.hit and total > 20
+    assert len(calls) <= 3 and 0 < len(cut) < len(free)
+
+
+def test_pipeline_leaves_the_search_a_share_and_judges_a_subsample_past_the_limit(monkeypatch):
+    """The polytope search gets ``SEARCH_SHARE`` of what is left, so the filter and the fidelity
+    measure end within the limit; past the limit fidelity is measured on a seeded subsample."""
+    sample = sample_surface(get_solid("l_bracket"), 14000, 0.003, 0.01, random_state=3)
+    cloud = PointCloud(sample.points, sample.normals, name="bracket")
+    clock = [0.0]
+    monkeypatch.setattr(pipeline, "Deadline", functools.partial(Deadline, clock=lambda: clock[0]))
+    monkeypatch.setattr(pipeline, "FIDELITY_POINTS_AT_LIMIT", 5000)
+    seen = {}
+    measure = pipeline.measure
+
+    class Spy:
+        def __init__(self, solver):
+            self.solver, self.seeded = solver, solver.seeded
+
+        def run(self, problem, config, rng, progress, deadline):
+            seen["search"] = deadline.seconds
+            clock[0] += 1000.0  # the search runs past every limit
+            return self.solver.run(problem, config, rng, progress, deadline)
+
+    def measure_spy(parts, judged, **kwargs):
+        seen["judged"] = len(judged)
+        return measure(parts, judged, **kwargs)
+
+    monkeypatch.setattr(pipeline, "SOLVERS", {name: Spy(s) for name, s in pipeline.SOLVERS.items()})
+    monkeypatch.setattr(pipeline, "measure", measure_spy)
+    result = pipeline.reconstruct(cloud, Config(time_limit=50.0), seed=0)
+    assert seen["search"] == pytest.approx(pipeline.SEARCH_SHARE * 50.0)
+    assert result.info["time_limit_reached"] and result.polytopes
+    assert seen["judged"] == 5000 and result.fidelity.points == 5000 and result.fidelity.distances is None
+    again = pipeline.reconstruct(cloud, Config(time_limit=50.0), seed=0)
+    assert again.fidelity.to_dict() == result.fidelity.to_dict()

@@ -404,7 +404,7 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
         progress: a ``Progress`` (a bar over generations) or None.
         deadline: a wall-clock budget; once it is spent the generations (and the polish) stop and
             the best individual so far is returned (``deadline.hit`` then says so). The initial
-            population is always built, so there is a best individual.
+            population stops growing at the limit once it holds a non-empty individual.
 
     Returns:
         The polytopes of the best individual (empty ones never occur), each with its F_p as score.
@@ -420,7 +420,11 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
             if progress is not None:
                 progress.bar(1, 1, label)
             return _candidates(fit, (full,))
-    population = [ops.random_individual() for _ in range(config.population)]
+    population: list[Individual] = []
+    for _ in range(config.population):  # past the limit, stop at the first non-empty individual
+        population.append(ops.random_individual())
+        if population[-1] and deadline is not None and deadline.expired():
+            break
     population = [ind for ind in population if ind] or [((full,) if fit.valid(full) else ())]
     best: Individual = max(population, key=fit)
     best_score = fit(best)
@@ -434,6 +438,8 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
         scores = np.array([fit(ind) for ind in population])
         nxt: list[Individual] = [best] + ([elite] if elite else [])
         while len(nxt) < config.population:
+            if deadline is not None and deadline.expired():  # a large problem's generation is long
+                break
             a = population[_tournament(scores, config.tournament, rng)]
             b = population[_tournament(scores, config.tournament, rng)]
             if rng.random() < config.crossover_rate:

@@ -53,3 +53,8 @@ class Deadline:
 def expired(deadline: Deadline | None) -> bool:
     """``deadline.expired()``, False for no deadline (the stages take ``None`` for no limit)."""
     return deadline is not None and deadline.expired()
+
+
+def portion(deadline: Deadline | None, fraction: float) -> Deadline | None:
+    """``deadline.portion(fraction)``, None for no deadline."""
+    return None if deadline is None else deadline.portion(fraction)

@@ -157,7 +157,7 @@ def generate_candidates(arrangement: Arrangement, labels: Labels, seeds: np.ndar
     hull covers the most inside volume. Every valid state on the way is kept (smaller parts let the
     selection avoid overlap); a seed that is not valid on its own is kept as a single-cell candidate
     (the selection then weighs its outside volume). Deterministic; states are memoised. Once
-    ``deadline`` is spent no new growth starts: the pool is what was grown so far.
+    ``deadline`` is spent growth stops, within a step: the pool is what was grown so far.
     """
     ev = _Evaluator(arrangement, labels, max_outside)
     inside = labels.inside
@@ -180,6 +180,8 @@ def generate_candidates(arrangement: Arrangement, labels: Labels, seeds: np.ndar
             pool.setdefault(cand.key, cand)
             best, best_gain = None, -1.0
             for c in frontier(cand):
+                if expired(deadline):  # a hull over straddling cells is costly: stop within a growth
+                    break
                 nxt = ev.hull(np.r_[cand.cells, c])
                 if not ev.valid(nxt):
                     continue

@@ -24,7 +24,7 @@ from polysim.solvers.problem import ClusterProblem, PolytopeCandidate, Solver
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import Polytope
 from polysim.geometry.frames import box_planes
-from polysim.util.deadline import Deadline, expired
+from polysim.util.deadline import Deadline, expired, portion
 from polysim.util.progress import Progress
 from polysim.solvers.exact.arrangement import (N_BOX, ON_PLANE, Arrangement, arrangement_planes, box_cell,
                           build_arrangement, clip, facet_basis, quadrature, surface_band, tetrahedra)
@@ -44,6 +44,10 @@ MIN_FACET_AREA = 1e-10
 CONVEX_POINTS = 0.95
 #: Distance (fraction of the box diagonal) within which pieces meet at a seam and planes coincide.
 PARTITION_TOLERANCE = 1e-7
+#: Under a time limit, the arrangement may spend this share of what is left and the candidate growth
+#: this share of the rest, so a cut-short solve still selects a cover from coarser cells.
+ARRANGEMENT_SHARE = 0.5
+CANDIDATE_SHARE = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,14 +175,20 @@ def solve_detailed(problem: ClusterProblem, config: ExactConfig = ExactConfig(),
         if progress is not None:
             progress.message(f"exact: problem {problem.index}: convex, the intersection of all planes is the part")
         return ExactResult([convex], None, None, [], None, timings)
-    arr = build_arrangement(problem, config, progress, deadline)
+    share = portion(deadline, ARRANGEMENT_SHARE)  # the later steps need time to turn cells into parts
+    arr = build_arrangement(problem, config, progress, share)
     labels = label_cells(arr, config.inside_fraction, config.min_points)
+    if share is not None:
+        deadline.absorb(share)
     timings["arrangement"] = time.perf_counter() - t0
     required = _required_cells(problem, arr, labels)
     if not len(required):
         return ExactResult(_fallback(problem, config, deadline), arr, labels, [], None, timings)
     t0 = time.perf_counter()
-    pool = generate_candidates(arr, labels, required, config.max_outside, deadline)
+    share = portion(deadline, CANDIDATE_SHARE)
+    pool = generate_candidates(arr, labels, required, config.max_outside, share)
+    if share is not None:
+        deadline.absorb(share)
     timings["candidates"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     capped = deadline is not None and deadline.remaining() < config.time_limit
