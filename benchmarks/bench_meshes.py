@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold", type=float, nargs="*", default=[0.05],
                     help="CoACD concavity thresholds to run (default: CoACD's default 0.05; none: skip CoACD)")
     ap.add_argument("--no-polysim", action="store_true", help="CoACD only")
-    ap.add_argument("--only", nargs="*", help="mesh file names to run (stems)")
+    ap.add_argument("--only", nargs="*", help="meshes to run: stems, or folder/file names as in the table")
     ap.add_argument("--coacd-from", type=Path, nargs="*", default=[],
                     help="earlier bench_meshes JSON files whose CoACD rows are reused instead of rerun "
                          "(CoACD is seeded, so only its time and memory would differ)")
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                for k, v in r.items() if k.startswith("coacd@")}
     rows = []
     for path in corpus(args.quick):
-        if args.only and path.stem not in args.only:
+        if args.only and path.stem not in args.only and f"{path.parent.name}/{path.name}" not in args.only:
             continue
         reference = load_mesh_solid(path, SolidConfig(resolution=180, max_cells=3_000_000))
         result = {"mesh": str(path), "name": path.parent.name + "/" + path.name,
