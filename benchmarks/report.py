@@ -373,6 +373,33 @@ def noise_section(records) -> list[str]:
             _table(["method", "solid", "noise", "clouds", "exact count", "min IoU", "mean IoU"], rows), ""]
 
 
+def planes_section(records) -> list[str]:
+    """Per polysim method, time against the number of planes found (issue 17: up to 300 planes in
+    60 s), on every 30k-point synthetic case: the search and everything outside it, with the fitted
+    exponent b of t ~ planes^b for each."""
+    rows, fits = [], []
+    for m in POLYSIM:
+        rs = [r for r in records if r["method"] == m and r["status"] == "ok" and r["solid"] and r["n_points"] == 30_000
+              and (r.get("extra") or {}).get("planes")]
+        if not rs:
+            continue
+        for r in sorted(rs, key=lambda r: (r["extra"]["planes"], r["case"]))[-12:]:
+            search = r["stages"].get("polytopes", 0.0)
+            rows.append([m, r["case"], r["extra"]["planes"], _fmt(r["time_total"], ".1f"), _fmt(search, ".1f"),
+                         _fmt(r["time_total"] - search, ".1f"), r["parts"], r["true_parts"], _fmt(r["iou"])])
+        n = np.array([r["extra"]["planes"] for r in rs], float)
+        for label, t in (("search", [r["stages"].get("polytopes", 0.0) for r in rs]),
+                         ("outside the search", [r["time_total"] - r["stages"].get("polytopes", 0.0) for r in rs])):
+            t = np.maximum(np.array(t, float), 1e-3)
+            b = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if np.ptp(n) > 0 else float("nan")
+            fits.append([m, label, len(rs), f"{int(n.min())}-{int(n.max())}", _fmt(b, ".2f"), _fmt(float(t.max()), ".1f")])
+    if not rows:
+        return []
+    return ["## Time against plane count (30k-point synthetic cases; the 12 with the most planes per method)", "",
+            _table(["method", "case", "planes", "total s", "search s", "rest s", "parts", "true", "IoU"], rows), "",
+            _table(["method", "time of", "cases", "planes", "exponent b (t ~ planes^b)", "max s"], fits), ""]
+
+
 def markdown(records, meta, targ, scal) -> str:
     methods = [m for m in POLYSIM + PEERS + ("oracle",) if any(r["method"] == m for r in records)]
     lines = ["# polysim benchmark", ""]
@@ -463,6 +490,7 @@ def markdown(records, meta, targ, scal) -> str:
         lines.append("")
 
     lines += noise_section(records)
+    lines += planes_section(records)
 
     if scal:
         lines.append("## Scaling (polysim, median over the scaling solids)")

@@ -145,11 +145,11 @@ def _polysim(built, solver: str, seed: int):
     log = io.StringIO()
     progress = Progress(quiet=False, stream=log)
     rec = reconstruct(built.cloud, Config(solver=solver), seed=seed, progress=progress)
-    extra = {}
+    extra = {"planes": int(len(rec.planes.equations))}
     if solver == "exact":
         found = re.findall(r"(\d+) BSP cells, (\d+) cells \((\d+) inside\), (\d+) candidates", log.getvalue())
         sums = [sum(int(f[i]) for f in found) for i in range(4)]
-        extra = dict(zip(("bsp_cells", "cells", "inside_cells", "candidates"), sums), problems=len(found),
+        extra.update(zip(("bsp_cells", "cells", "inside_cells", "candidates"), sums), problems=len(found),
                      greedy_fallbacks=log.getvalue().count("GREEDY FALLBACK"))
     digest = hashlib.sha256(rec.to_json().encode()).hexdigest()[:16]
     return rec.meshes(), dict(rec.timings), extra, digest

@@ -126,3 +126,19 @@ def test_mesh_bars_count_each_judged_bar():
     assert "surface distance <= CoACD's: 1/1" in text
     assert "parts <= CoACD's: 2/3 = 67% (bar 80%); more on c 9 vs 4" in text
     assert "within 64 vertices and 255 faces: 2/3" in text
+
+
+def test_planes_section_fits_time_against_plane_count():
+    """The report's time-against-planes table: the exponent of a search that grows as planes² is 2."""
+    from benchmarks.report import planes_section
+
+    def run(planes, case):
+        return {"method": "polysim-ea", "status": "ok", "solid": "s", "n_points": 30_000, "case": case,
+                "extra": {"planes": planes}, "stages": {"polytopes": 0.01 * planes**2}, "parts": 2, "true_parts": 2,
+                "time_total": 0.01 * planes**2 + 1.0, "iou": 0.99}
+
+    text = "\n".join(planes_section([run(10, "a"), run(20, "b"), run(40, "c")]))
+    assert "## Time against plane count" in text
+    assert "| polysim-ea | search | 3 | 10-40 | 2.00 | 16.0 |" in text
+    assert "| polysim-ea | outside the search | 3 | 10-40 | 0.00 | 1.0 |" in text
+    assert planes_section([]) == []
