@@ -176,6 +176,15 @@ def part_inside(part: trimesh.Trimesh, queries: np.ndarray) -> np.ndarray:
         return inside(part.vertices, part.faces, queries)
     normal = np.asarray(part.face_normals, np.float64)
     offset = np.einsum("ij,ij->i", normal, np.asarray(part.triangles_center, np.float64))
+    # coplanar triangles share one plane (to 1e-12 of the part's size; the outermost kept)
+    scale = max(float(np.abs(part.vertices).max()), 1e-300)
+    _, group = np.unique(np.round(np.column_stack([normal, offset / scale]) * 1e12), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    first = np.full(group.max() + 1, len(group))
+    np.minimum.at(first, group, np.arange(len(group)))
+    widest = np.full(len(first), -np.inf)
+    np.maximum.at(widest, group, offset)
+    normal, offset = normal[first], widest
     out = np.empty(len(queries), dtype=bool)
     for start in range(0, len(queries), 65536):  # blocks bound memory
         block = np.asarray(queries[start:start + 65536], np.float64)

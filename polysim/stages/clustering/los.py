@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.spatial import cKDTree
-from sklearn.cluster import KMeans
 
 from polysim.util.deadline import Deadline
 from polysim.util.progress import Progress
@@ -170,6 +169,8 @@ def los_clustering(structured: StructuredCloud, planes: np.ndarray, config: Clus
         k_max = min(config.k_max, len(samples))
         embedding = spectral_embedding(affinity, k_max, config.laplacian, rng)
     with progress.stage("clustering.k_search"):
+        from sklearn.cluster import KMeans  # here: its import costs a second every mesh run would pay
+
         a = affinity.astype(np.float64)
         seed = int(rng.integers(2**31 - 1))
         best, best_q, quality = None, -np.inf, {}
