@@ -34,3 +34,27 @@ def test_a_thin_closed_part_over_a_shallow_valley_keeps_its_volume():
     assert loose_iou < 0.85  # the distance tolerance alone bridges the valley
     assert tight_iou >= 0.93
     assert all(h.gap <= 0.015 * h.volume for h in tight.hulls)
+
+
+def test_a_mesh_run_does_not_import_the_clouds_clustering_library():
+    """sklearn's import costs about a second; only the point-cloud clustering uses it."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import sys, polysim.pipeline, polysim.config; print('sklearn' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": os.getcwd()})
+    assert out.stdout.strip() == "False"
+
+
+def test_convex_part_inside_test_with_merged_coplanar_planes_matches_the_winding_number():
+    from polysim.checks.fidelity import inside, part_inside
+
+    part = trimesh.creation.box((1.0, 2.0, 0.5))  # 12 triangles on 6 planes
+    queries = np.random.default_rng(3).uniform(-1.2, 1.2, (5000, 3))
+    queries[:4] = [[0.5, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.25], [0.5 + 1e-9, 0.0, 0.0]]
+    expected = inside(part.vertices, part.faces, queries)
+    got = part_inside(part, queries)
+    assert np.array_equal(got[4:], expected[4:])
+    assert got[:3].all() and not got[3]  # on a face: inside; just beyond it: outside
