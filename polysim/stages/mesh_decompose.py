@@ -3,8 +3,8 @@
 Approximate convex decomposition on the winding-number solid (``polysim.io.mesh_solid``): the
 piece whose hull disagrees most with the solid is cut by a plane, repeatedly, until every piece's
 hull is within ``tolerance`` of the solid (or ``max_parts`` is reached); on a closed mesh a hull
-must also hold at most ``gap_share`` of its volume over concave stretches of the surface. Cut candidates are the
-mesh's own coplanar face groups (so flat-faced meshes split exactly along their faces) and
+must also hold at most ``gap_share`` of its volume over concave stretches of the surface. Cut
+candidates are the mesh's own coplanar face groups (so flat-faced meshes split exactly along their faces) and
 axis-aligned planes through the piece; the cut that minimises the two hulls' total volume wins.
 Each part is the convex hull of its piece's surface points and its cut sections, reduced to at most
 ``max_hull_vertices`` vertices by greedy farthest-point selection (each added vertex is the one
@@ -225,7 +225,8 @@ class _Decomposer:
     def gap_volume(self, piece: _Piece, planes: np.ndarray, stride: int = 1) -> float:
         """Volume between the part and the piece's true boundary where that dips inside it: each
         (``stride``-th) boundary point's depth beyond the hull fit's own slack times the surface
-        area it stands for (input units cubed). Exact where the grid is not: a shallow gap over a
+        area it stands for (the mesh's area shared equally by its surface points; input units
+        cubed). Exact where the grid is not: a shallow gap over a
         wide concave stretch holds a large share of a thin part's volume."""
         if not len(piece.surface):
             return 0.0
