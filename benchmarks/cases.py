@@ -14,6 +14,10 @@ Grid (not the full cross product, which would be 12 solids x 3 x 3 x 3 = 324 clo
 - ``noise``: every solid at 0.3% and 1% noise (1% outliers, 30k points) on ``NOISE_REPLICAS`` more
   clouds each (their own seeds and poses), so the noise targets of issue 17 are judged on three
   clouds per solid and level with the ``base`` one; polysim only.
+- ``sampled``: the real meshes of issue 17 (``SAMPLED_FILES``) sampled into 30k-point clouds with
+  0.3% noise, once with their face normals and once without (normals estimated, as a scan's are),
+  scored against the mesh's own winding-number solid (``polysim.io.mesh_solid``); CoACD runs on the
+  mesh itself.
 - ``frontier``: the larger scenes of ``polysim.evaluation.shapes.FRONTIER`` (issue 17: tens of parts,
   thin walls) at 30k points, 0.3% and 1% noise at 1% outliers, polysim only; not judged.
 """
@@ -48,6 +52,8 @@ QUICK_SCALING_SIZES = (5_000, 10_000)
 FRONTIER_NOISES = (0.003, 0.01)
 NOISE_LEVELS = (0.003, 0.01)
 NOISE_REPLICAS = 2
+#: Real meshes sampled into clouds (issue 17): watertight CAD part, two open house meshes.
+SAMPLED_FILES = ("fandisk.off", "building.off", "domik.obj")
 
 
 @dataclass(frozen=True)
@@ -56,13 +62,14 @@ class Case:
 
     Attributes:
         id: unique name, also the seed source (``seed``).
-        group: "base", "size", "noise", "real", "frontier" or "scaling".
+        group: "base", "size", "noise", "real", "sampled", "frontier" or "scaling".
         solid: the test solid's name (synthetic cases) or None.
         path: the data file's name in ``DATA_DIR`` (real cases) or None.
         n_points: points sampled (synthetic, and meshes) (count).
         noise: Gaussian noise sigma, fraction of the diagonal. outliers: fraction of the points.
         true_parts: the known convex part count, None when unknown.
         judged: True for the configuration issue 5's targets are judged on.
+        normals: the cloud keeps its sampled normals (False: the methods get points only).
     """
 
     id: str
@@ -74,6 +81,7 @@ class Case:
     outliers: float = 0.0
     true_parts: int | None = None
     judged: bool = False
+    normals: bool = True
 
     @property
     def seed(self) -> int:
@@ -91,12 +99,15 @@ class BuiltCase:
         cloud: oriented cloud; synthetic clouds carry NO ground-truth labels (methods must not see them).
         reference: the true solid (parts: Polytopes or closed meshes) or None when unknown.
         exact_mesh: a closed mesh of the true solid for peers that take meshes (CoACD path b), or None.
+        solid: the mesh's winding-number solid (``polysim.io.mesh_solid.MeshSolid``) the parts are
+            scored against instead of ``reference`` (group "sampled"), or None.
     """
 
     case: Case
     cloud: PointCloud
     reference: list | None
     exact_mesh: trimesh.Trimesh | None
+    solid: object = None
 
 
 def _synthetic_id(solid: str, n: int, noise: float, outliers: float) -> str:
@@ -147,6 +158,9 @@ def all_cases(quick: bool = False) -> list[Case]:
     for name, parts, _ in REAL_FILES:
         if (DATA_DIR / name).exists():
             cases.append(Case(f"real/{name}", "real", path=name, n_points=BASE_POINTS, true_parts=parts))
+    for name in SAMPLED_FILES:
+        if (DATA_DIR / name).exists():
+            cases += [sampled_case(name, normals) for normals in (True, False)]
     for solid in SOLIDS:
         for noise in NOISE_LEVELS:
             cases += [noise_replica(solid, noise, r) for r in range(1, NOISE_REPLICAS + 1)]
@@ -157,6 +171,12 @@ def all_cases(quick: bool = False) -> list[Case]:
         for n in SCALING_SIZES:
             cases.append(synthetic_case(solid, n, JUDGED_NOISE, JUDGED_OUTLIERS, "scaling"))
     return cases
+
+
+def sampled_case(name: str, normals: bool) -> Case:
+    """The mesh ``name`` sampled into a 30k-point cloud at the judged noise, with or without normals."""
+    return Case(f"sampled/{name}/{'normals' if normals else 'no-normals'}", "sampled", path=name,
+                n_points=BASE_POINTS, noise=JUDGED_NOISE, normals=normals)
 
 
 def select(cases: list[Case], patterns: list[str] | None) -> list[Case]:
@@ -171,6 +191,8 @@ def build_case(case: Case) -> BuiltCase:
     """The cloud and ground truth of ``case`` (deterministic from ``case.seed``)."""
     if case.solid is not None:
         return _build_synthetic(case)
+    if case.group == "sampled":
+        return _build_sampled(case)
     return _build_real(case)
 
 
@@ -221,6 +243,23 @@ def pc93_reference(planes_file: Path, points: np.ndarray) -> list[Polytope] | No
     diag = float(np.linalg.norm(np.ptp(points, axis=0)))
     _, dist, _ = trimesh.proximity.ProximityQuery(mesh).on_surface(points[:: max(1, len(points) // 5000)])
     return parts if float(np.mean(dist)) < 1e-3 * diag else None
+
+
+def _build_sampled(case: Case) -> BuiltCase:
+    """Seeded area-weighted samples of the mesh with Gaussian noise (``case.noise`` of the diagonal),
+    normals dropped unless ``case.normals``; the truth is the mesh's winding-number solid."""
+    from polysim.io import load
+    from polysim.io.mesh_solid import load_mesh_solid
+
+    path = DATA_DIR / case.path
+    seed = zlib.crc32(f"sampled/{case.path}".encode()) & 0x7FFFFFFF  # both variants: the same points
+    sampled = load(path, n_samples=case.n_points, random_state=seed)
+    rng = np.random.default_rng(seed + 1)
+    points = sampled.points + rng.normal(0.0, case.noise * sampled.diagonal, sampled.points.shape)
+    cloud = PointCloud(points, sampled.normals if case.normals else None, name=path.stem)
+    mesh = trimesh.load(path, force="mesh", process=False)
+    return BuiltCase(case, cloud, None, trimesh.Trimesh(mesh.vertices, mesh.faces, process=False),
+                     solid=load_mesh_solid(path))
 
 
 def _build_real(case: Case) -> BuiltCase:

@@ -58,7 +58,9 @@ def plan(cases: list, methods: list[str]) -> list[tuple]:
     for case in cases:
         for method in methods:
             if method in PEER_METHODS or method == "oracle":
-                if case.group in ("scaling", "frontier") or not (case.judged or case.group == "real"):
+                if case.group in ("scaling", "frontier") or not (case.judged or case.group in ("real", "sampled")):
+                    continue
+                if case.group == "sampled" and not case.normals:  # the peers run on the mesh: once per file
                     continue
             pairs.append((case, method))
         if "polysim-exact" in methods and case.judged:
@@ -76,7 +78,7 @@ def priority(pair: tuple) -> tuple:
     elif peer:
         rank = 3 if method != "coacd-poisson" else (5 if case.judged else 7)
     else:
-        rank = 0 if case.judged else {"real": 1, "base": 2, "noise": 3, "frontier": 2, "size": 4}[case.group]
+        rank = 0 if case.judged else {"real": 1, "sampled": 1, "base": 2, "noise": 3, "frontier": 2, "size": 4}[case.group]
     return (rank, case.group == "real" and peer, case.n_points if case.group == "scaling" else 0)
 
 
@@ -199,6 +201,12 @@ def score(record: dict, parts: list, built) -> None:
     from polysim.geometry.polytope import union_mesh
 
     record["parts"] = len(parts)
+    if built.solid is not None and parts:  # a mesh's winding-number solid: on its grid unless watertight
+        from polysim.evaluation.metrics import mesh_surface_distance, mesh_volume_iou
+
+        hulls = [np.asarray(p.vertices, dtype=np.float64) for p in parts]
+        record["iou"] = mesh_volume_iou(hulls, built.solid)
+        record["dist_mean"], record["extra"]["dist_max"] = mesh_surface_distance(hulls, built.solid, SURFACE_SAMPLES)
     if built.case.true_parts is not None:
         record["exact_count"] = len(parts) == built.case.true_parts
     if built.reference is not None and parts:
