@@ -66,7 +66,8 @@ class Config:
         downsample, normals: the settings of downsampling and of normal estimation/orientation
             when the input is read (``polysim.io``).
         mesh: how mesh files are decomposed as solids (``polysim.stages.mesh_decompose``:
-            tolerance and hull budgets); point clouds never read it.
+            tolerance and hull budgets); a cloud's solid is decomposed with the same settings where
+            its fitted planes' parts miss it by more than the tolerance (``polysim.stages.cloud_solid``).
     """
 
     planes: PlaneConfig = field(default_factory=PlaneConfig)

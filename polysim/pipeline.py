@@ -33,6 +33,7 @@ from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
 from polysim.solvers.exact import merge_problems
 from polysim.solvers.problem import PolytopeCandidate, build_problems, object_target
+from polysim.stages.cloud_solid import cloud_solid, misfit
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.mesh_decompose import decompose, inside_fraction
@@ -259,12 +260,20 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                     parts.append(_part(dataclasses.replace(c, polytope=closed)))
             except PolysimError:
                 continue
+    with progress.stage("curved"):  # what the planes do not explain within the tolerance: the cloud's solid decomposed
+        fitted, solid, curved = _curved_parts(cloud, planes, parts, config, diagonal, deadline)
+    band = float(structured.epsilon)  # the fit band fidelity allows: the noise, or the tolerance the parts were fitted to
+    if fitted is not None:
+        parts, target = fitted, solid
+        band = float(config.mesh.tolerance) * float(diagonal)
+        progress.message(f"curved surfaces: {len(parts)} parts fitted to the cloud's solid within the tolerance "
+                         f"({config.mesh.tolerance:g} of the diagonal)")
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
         # a target cut short by the time limit is no measure of the parts: then judge against a whole one
         fidelity = measure([p.mesh() for p in parts], cloud,
-                           target=None if target_cut else (target, float(structured.epsilon)))
+                           target=None if target_cut else (target, band))
         fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
     if not sampled["downsampled"]:
         out_cloud = given
@@ -280,8 +289,40 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                        epsilon=float(structured.epsilon) * scale),
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
-        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
+        info={"time_limit_reached": deadline.hit, "downsample": sampled, "curved": curved}, volume=target,
+        fidelity=fidelity,
     )
+
+
+#: The plane pipeline's parts stand while they miss or overshoot less than this fraction of the
+#: cloud's solid by more than the tolerance (``polysim.stages.cloud_solid.misfit``).
+CURVED_MISFIT = 0.02
+
+
+def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: Config, diagonal: float,
+                  deadline: Deadline) -> tuple[list[Part] | None, TargetVolume | None, dict]:
+    """Parts fitted to the cloud's solid (``polysim.stages.cloud_solid``) by the mesh decomposition
+    within ``config.mesh``'s tolerance, that solid's target volume, and what was measured
+    (``misfit`` of the planes' parts and of these), when the plane pipeline's ``parts`` miss the
+    solid by more than ``CURVED_MISFIT`` and these miss it less; else None, None and the measures."""
+    info: dict = {"used": False}
+    if deadline.hit:
+        return None, None, info
+    tolerance = float(config.mesh.tolerance) * float(diagonal)
+    try:
+        solid = cloud_solid(cloud, planes, config.volume, diagonal, deadline)
+    except PolysimError:  # the cloud encloses nothing (a sheet): the planes' parts stand
+        return None, None, info
+    info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
+    if before <= CURVED_MISFIT:
+        return None, None, info
+    hulls = decompose(solid, config.mesh).hulls
+    fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
+    info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0
+    if after >= before:
+        return None, None, info
+    info["used"] = True
+    return fitted, solid_target(solid.inside, solid.origin, solid.spacing), info
 
 
 def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progress) -> dict | None:
