@@ -296,7 +296,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
 
 #: The plane pipeline's parts stand while they miss or overshoot less than this fraction of the
 #: cloud's solid by more than the tolerance (``polysim.stages.cloud_solid.misfit``).
-CURVED_MISFIT = 0.02
+CURVED_MISFIT = 0.05
 
 
 def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: Config, diagonal: float,

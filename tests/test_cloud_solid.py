@@ -2,7 +2,6 @@
 the fitted planes' parts miss it (polysim.stages.cloud_solid and the pipeline's "curved" stage)."""
 
 import numpy as np
-import pytest
 import trimesh
 
 from polysim.config import Config
@@ -10,7 +9,7 @@ from polysim.evaluation.metrics import volume_iou
 from polysim.geometry.cloud import PointCloud
 from polysim.geometry.frames import unit_frame
 from polysim.pipeline import reconstruct
-from polysim.stages.cloud_solid import cloud_solid, enclosed, misfit
+from polysim.stages.cloud_solid import cloud_solid, escapes, misfit
 from polysim.stages.planes import Planes
 from polysim.stages.volume import VolumeConfig
 
@@ -28,18 +27,32 @@ def _no_planes(cloud: PointCloud) -> Planes:
     return Planes(np.zeros((0, 4)), np.full(len(cloud), -1, dtype=np.int64))
 
 
-def test_enclosed_counts_axis_rays():
-    occupied = np.zeros((7, 7, 7), dtype=bool)
-    occupied[1:6, 1:6, 1] = occupied[1:6, 1:6, 5] = True  # floor and ceiling
-    occupied[1, 1:6, 1:6] = occupied[5, 1:6, 1:6] = True  # two walls: the box is open along y
-    closed = occupied.copy()
-    closed[1:6, 1, 1:6] = closed[1:6, 5, 1:6] = True
-    assert enclosed(closed, escapes=0)[3, 3, 3]
-    assert not enclosed(occupied, escapes=0)[3, 3, 3]  # escapes along +y and -y
-    assert not enclosed(occupied, escapes=1)[3, 3, 3]
-    one_side = occupied.copy()
-    one_side[1:6, 5, 1:6] = True
-    assert enclosed(one_side, escapes=1)[3, 3, 3] and not enclosed(one_side, escapes=0)[3, 3, 3]
+def _box_faces(lo: int, hi: int, skip: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Cells and outward normals of the faces of the cube [lo, hi]^3 of grid cells, but ``skip``ped ones."""
+    cells, normals = [], []
+    r = np.arange(lo, hi + 1)
+    u, v = [g.ravel() for g in np.meshgrid(r, r, indexing="ij")]
+    for axis in range(3):
+        for sign, at in ((-1, lo), (1, hi)):
+            if (axis, sign) in skip:
+                continue
+            c = np.zeros((len(u), 3), dtype=np.int64)
+            c[:, axis], c[:, (axis + 1) % 3], c[:, (axis + 2) % 3] = at, u, v
+            cells.append(c)
+            normals.append(np.tile(sign * np.eye(3)[axis], (len(u), 1)))
+    return np.vstack(cells), np.vstack(normals)
+
+
+def test_escapes_counts_rays_leaving_without_a_facing_sample():
+    shape = (13, 13, 13)
+    closed = escapes(*_box_faces(2, 10), shape)
+    assert closed[6, 6, 6] == 0 and closed[0, 6, 6] > 0
+    assert escapes(*_box_faces(2, 10, skip=((1, 1),)), shape)[6, 6, 6] == 1  # open along +y
+    r = np.arange(13)
+    u, v = [g.ravel() for g in np.meshgrid(r, r, indexing="ij")]
+    sheet = np.column_stack([u, v, np.full(len(u), 8)])
+    below = escapes(sheet, np.tile([0.0, 0.0, 1.0], (len(u), 1)), shape)[6, 6, 4]
+    assert below == 5  # behind an open sheet only the ray through it is stopped
 
 
 def test_open_sheet_bounds_no_volume():
@@ -63,11 +76,10 @@ def test_misfit_is_zero_for_the_solid_itself_and_one_for_nothing_inside():
     tol = 0.02 * cloud.diagonal
     inner = trimesh.creation.icosphere(subdivisions=3, radius=0.15)  # about half the unit-frame radius 0.29
     assert misfit([inner], solid, tol) > 0.5
-    hull = trimesh.convex.convex_hull(cloud.points)
+    hull = trimesh.convex.convex_hull(cloud.points[::10])
     assert misfit([hull], solid, tol) < 0.01
 
 
-@pytest.mark.slow
 def test_sampled_cylinder_is_fitted_within_the_tolerance():
     """A cylinder (curved side, two flat caps) with 0.3% noise: the planes find only the caps; the
     cloud's solid decomposed within the default tolerance gives a handful of parts at IoU >= 0.9."""
@@ -81,7 +93,6 @@ def test_sampled_cylinder_is_fitted_within_the_tolerance():
     assert rec.fidelity.input_to_parts.p95 <= Config().mesh.tolerance
 
 
-@pytest.mark.slow
 def test_flat_box_keeps_the_planes_parts():
     box = trimesh.creation.box([1.0, 0.6, 0.4])
     rec = reconstruct(_sampled(box, 10000, 0.003, 5), Config(), seed=0)

@@ -10,11 +10,11 @@ it within the same ``tolerance`` (fraction of the diagonal) as a mesh: tangent-p
 the surface is curved, cuts along the fitted planes where it is flat.
 
 Open sheets in the cloud (a terrain or backdrop around the object, a scan's ground) bound no
-volume, but the sign vote puts a slab behind them inside. A node of a closed sampled surface's
-inside sees the surface along every axis ray; so nodes off the surface whose rays escape to the
-grid's border without meeting a sample in more than ``ESCAPES`` of the six axis directions are
-outside (one is allowed: a scan without a floor), and nodes on the surface are inside only next to
-nodes that passed. Samples that then border no inside node are not its surface.
+volume, but the sign vote puts a slab behind them inside. Every axis ray from inside a closed
+sampled surface leaves through samples facing its way (:func:`escapes`); so voted-inside nodes
+whose rays escape are outside, except one escape for nodes off the surface (a scan without a
+floor), and nodes next to those stay inside (thin walls). Samples that then border no inside
+node are not its surface.
 """
 
 from __future__ import annotations
@@ -34,21 +34,31 @@ from polysim.util.deadline import Deadline
 #: cloud's median such distance are outliers, not surface.
 SPREAD_K = 8
 SPREAD_LIMIT = 3.0
-#: Axis rays an inside node may escape along (count of six): one open side is a scan's missing floor.
+#: Axis rays an inside node off the surface may escape along (of six): a scan's missing floor.
 ESCAPES = 1
+#: A sample faces an axis direction when its normal's component along it exceeds this.
+FACING = 0.2
 #: Samples farther than this many cells from every inside node border no part of the solid.
 BORDER_CELLS = 1.5
 
 
-def enclosed(occupied: np.ndarray, escapes: int = ESCAPES) -> np.ndarray:
-    """(shape) bool: cells whose six axis rays meet an ``occupied`` cell (the cell itself counts) in
-    all but at most ``escapes`` directions."""
-    blocked = np.zeros(occupied.shape, dtype=np.int8)
-    occ = occupied.astype(np.int8)
+def escapes(cells: np.ndarray, normals: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """(shape) int8: of the six axis rays from each cell, how many leave the grid without passing
+    a sample that faces along them (within a cell; the cell itself counts). A ray from inside a
+    closed sampled surface leaves it through samples facing its way; a ray behind an open sheet
+    or along it does not."""
+    out = np.zeros(shape, dtype=np.int8)
     for axis in range(3):
-        blocked += np.maximum.accumulate(occ, axis=axis)
-        blocked += np.flip(np.maximum.accumulate(np.flip(occ, axis=axis), axis=axis), axis=axis)
-    return blocked >= 6 - int(escapes)
+        for sign in (1.0, -1.0):
+            occupied = np.zeros(shape, dtype=bool)
+            occupied[tuple(cells[sign * normals[:, axis] > FACING].T)] = True
+            occupied = ndimage.binary_dilation(occupied)  # samples about a cell apart leave no holes
+            if sign > 0:  # a facing sample at or beyond the cell along +axis
+                seen = np.flip(np.maximum.accumulate(np.flip(occupied, axis), axis=axis), axis)
+            else:
+                seen = np.maximum.accumulate(occupied, axis=axis)
+            out += ~seen
+    return out
 
 
 def surface_samples(cloud: PointCloud, planes: Planes) -> tuple[np.ndarray, np.ndarray]:
@@ -80,12 +90,13 @@ def solid_of(target: TargetVolume, points: np.ndarray, normals: np.ndarray, plan
     cell = np.clip(np.rint((points - target.origin) / spacing).astype(np.int64), 0, shape - 1)
     occupied = np.zeros(target.values.shape, dtype=bool)
     occupied[tuple(cell.T)] = True
-    # a cell between two samples of a sheet still blocks a ray: the samples are about a cell apart
     occupied = ndimage.binary_dilation(occupied)
-    inside = np.asarray(target.values) < 0.0
-    core = inside & ~occupied & enclosed(occupied)
-    # the surface's own cells are inside where they border that core (not a film behind a sheet)
-    inside = core | (inside & ndimage.binary_dilation(core, iterations=2))
+    vote = np.asarray(target.values) < 0.0
+    leaks = escapes(cell, normals, target.values.shape)
+    # enclosed on all sides, or off the surface and open on one (a floorless scan's inside); the
+    # surface's own cells next to those are inside too (walls thinner than a few cells)
+    kept = vote & ((leaks == 0) | ((leaks <= ESCAPES) & ~occupied))
+    inside = kept | (vote & ndimage.binary_dilation(kept, iterations=2))
     if not inside.any():
         raise PolysimError(f"{name}: the cloud encloses no volume")
     near = ndimage.distance_transform_edt(~inside)[tuple(cell.T)] <= BORDER_CELLS
@@ -125,4 +136,4 @@ def cloud_solid(cloud: PointCloud, planes: Planes, volume: VolumeConfig, diagona
                     diagonal)
 
 
-__all__ = ["cloud_solid", "misfit", "solid_of", "surface_samples"]
+__all__ = ["cloud_solid", "escapes", "misfit", "solid_of", "surface_samples"]
