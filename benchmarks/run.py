@@ -147,7 +147,7 @@ def _polysim(built, solver: str, seed: int):
     log = io.StringIO()
     progress = Progress(quiet=False, stream=log)
     rec = reconstruct(built.cloud, Config(solver=solver), seed=seed, progress=progress)
-    extra = {"planes": int(len(rec.planes.equations))}
+    extra = {"planes": int(len(rec.planes.equations)), "curved": rec.info.get("curved")}
     if solver == "exact":
         found = re.findall(r"(\d+) BSP cells, (\d+) cells \((\d+) inside\), (\d+) candidates", log.getvalue())
         sums = [sum(int(f[i]) for f in found) for i in range(4)]

@@ -28,7 +28,7 @@ from polysim.geometry.frames import projected_inliers
 from polysim.geometry.vertices import checked_polytope
 from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
-from polysim.io.mesh_solid import is_mesh_file, load_mesh_solid
+from polysim.io.mesh_solid import SolidConfig, is_mesh_file, load_mesh_solid
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
 from polysim.solvers.exact import merge_problems
@@ -328,6 +328,13 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
     if before <= CURVED_MISFIT or deadline.expired():  # the decomposition cannot stop early: not past the limit
         return None, None, info
+    # fitted on the mesh path's grid, finer than the volume stage's: the parts answer to it within the tolerance
+    fine = dataclasses.replace(config.volume, spacing=min(config.volume.spacing, 1.0 / SolidConfig().resolution))
+    try:
+        solid = cloud_solid(cloud, planes, fine, diagonal, deadline)
+    except PolysimError:
+        return None, None, info
+    info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
     hulls = decompose(solid, config.mesh).hulls
     fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
     info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0

@@ -126,7 +126,8 @@ def misfit(parts: list, solid: MeshSolid, tolerance: float) -> float:
 
 def cloud_solid(cloud: PointCloud, planes: Planes, volume: VolumeConfig, diagonal: float,
                 deadline: Deadline | None = None) -> MeshSolid:
-    """The solid the cloud bounds (module docstring), its fitted planes largest first as cuts."""
+    """The solid the cloud bounds (module docstring) on ``volume``'s grid, its fitted planes
+    largest first as cuts."""
     points, normals = surface_samples(cloud, planes)
     target = build_target_volume(points, normals, volume, scale=diagonal, deadline=deadline)
     labels = np.asarray(planes.labels)
