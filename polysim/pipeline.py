@@ -335,6 +335,8 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     except PolysimError:
         return None, None, info
     info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
+    if before <= CURVED_MISFIT:  # the finer solid is the judge: within it, the planes' parts stand
+        return None, None, info
     hulls = decompose(solid, config.mesh).hulls
     fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
     info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0
