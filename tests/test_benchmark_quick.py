@@ -82,7 +82,7 @@ def test_plan_runs_peers_only_where_they_compare():
     full = cases.all_cases()
     pairs = run.plan(full, ["polysim-ea", "coacd-poisson"])
     peer_cases = {c.id for c, m in pairs if m == "coacd-poisson"}
-    assert peer_cases == {c.id for c in full if c.judged or c.group == "real"}
+    assert peer_cases == {c.id for c in full if c.judged or c.group == "real" or (c.group == "sampled" and c.normals)}
     assert len([c for c in full if c.judged]) == len(cases.SOLIDS)
     assert all(m != "coacd-poisson" for c, m in pairs if c.group == "scaling")
     assert len({c.id for c in full}) == len(full)  # ids (and so seeds) are unique
@@ -94,6 +94,20 @@ def test_cases_are_deterministic_and_unlabelled():
     assert np.array_equal(a.cloud.points, b.cloud.points) and np.array_equal(a.cloud.normals, b.cloud.normals)
     assert a.cloud.plane_labels is None and a.cloud.plane_equations is None and not a.cloud.meta
     assert len(a.reference) == 2 and a.exact_mesh.is_volume
+
+
+def test_sampled_mesh_cases_share_their_points_and_are_scored_against_the_mesh_solid(data_dir):
+    import dataclasses
+
+    with_normals, without = (dataclasses.replace(cases.sampled_case("fandisk.off", n), n_points=3000)
+                             for n in (True, False))
+    a, b = cases.build_case(with_normals), cases.build_case(without)
+    assert np.array_equal(a.cloud.points, b.cloud.points) and b.cloud.normals is None
+    assert a.cloud.normals.shape == a.cloud.points.shape and a.reference is None
+    assert a.solid.info["watertight"] and a.solid.inside.any() and a.exact_mesh is not None
+    inside = a.solid.contains(a.cloud.points).mean()  # on the surface, the noise puts about half inside
+    assert 0.3 < inside < 0.7
+    assert np.array_equal(cases.build_case(with_normals).cloud.points, a.cloud.points)
 
 
 def test_pc93_reference_is_the_h_shape(data_dir):
