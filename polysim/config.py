@@ -19,6 +19,7 @@ from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES
 from polysim.stages.clustering import ClusterConfig
 from polysim.stages.filter import FilterConfig
 from polysim.stages.mesh_decompose import DecomposeConfig
+from polysim.stages.open_scan import OpenScanConfig
 from polysim.stages.planes import PlaneConfig
 from polysim.stages.structure import StructureConfig
 from polysim.stages.volume import VolumeConfig
@@ -31,7 +32,7 @@ SCOPES = ("object", "cluster", "auto")
 SECTIONS: dict[str, type] = {
     "planes": PlaneConfig, "structure": StructureConfig, "clustering": ClusterConfig, "volume": VolumeConfig,
     "evolve": EvolveConfig, "exact": ExactConfig, "filter": FilterConfig, "downsample": DownsampleConfig,
-    "normals": NormalConfig, "mesh": DecomposeConfig,
+    "normals": NormalConfig, "mesh": DecomposeConfig, "open_scan": OpenScanConfig,
 }
 
 
@@ -67,6 +68,8 @@ class Config:
             when the input is read (``polysim.io``).
         mesh: how mesh files are decomposed as solids (``polysim.stages.mesh_decompose``:
             tolerance and hull budgets); point clouds never read it.
+        open_scan: how a ground sheet and the sides an open scan misses are found and closed by
+            assumption (``polysim.stages.open_scan``).
     """
 
     planes: PlaneConfig = field(default_factory=PlaneConfig)
@@ -85,6 +88,7 @@ class Config:
     downsample: DownsampleConfig = field(default_factory=DownsampleConfig)
     normals: NormalConfig = field(default_factory=NormalConfig)
     mesh: DecomposeConfig = field(default_factory=DecomposeConfig)
+    open_scan: OpenScanConfig = field(default_factory=OpenScanConfig)
 
     def __post_init__(self) -> None:
         if self.max_points is not None and not (isinstance(self.max_points, int) and self.max_points >= 1000):

@@ -36,6 +36,7 @@ from polysim.solvers.problem import PolytopeCandidate, build_problems, object_ta
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.mesh_decompose import decompose, inside_fraction
+from polysim.stages.open_scan import closed_cloud, enclosed, find_open_sides, with_assumed
 from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
 from polysim.geometry.frames import planes_from_unit_frame, unit_frame
@@ -94,7 +95,9 @@ class Reconstruction:
             (``polysim.checks.fidelity.Fidelity``), also written to the JSON.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
             (``polysim.io.downsample.downsample``'s info: ``downsampled``, ``input_points``,
-            ``output_points``, ``cell``...).
+            ``output_points``, ``cell``...) and, for an open scan, ``open_scan``
+            (``polysim.stages.open_scan.OpenScan.to_dict``: ground points left out, the floor
+            height and the sides closed by assumption, input units).
     """
 
     polytopes: list[Part]
@@ -120,7 +123,8 @@ class Reconstruction:
         writes an empty timings table so the file depends only on input, config and seed."""
         return polytopes_json.dumps(self.polytopes, self.units, self.timings if timings else {},
                                     self.config.to_dict(),
-                                    self.fidelity.to_dict() if self.fidelity is not None else None)
+                                    self.fidelity.to_dict() if self.fidelity is not None else None,
+                                    self.info.get("open_scan"))
 
     def write_json(self, path: str | os.PathLike, timings: bool = False) -> Path:
         """Write :meth:`to_json` atomically (temp file in the same folder, then rename)."""
@@ -212,13 +216,18 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     if cloud.normals is None:  # estimated at the density the stages work at: on a dense noisy cloud a
         with progress.stage("normals"):  # point's k neighbours span less than the noise
             cloud = io.fill_normals(cloud, config.normals)
-    diagonal = cloud.diagonal
+    with progress.stage("open sides"):  # a ground sheet left out, a missing floor and walls assumed
+        scan = find_open_sides(cloud, config.open_scan)
+        solid = closed_cloud(cloud, scan, config.normals)
+    if scan.sides:
+        progress.message("open scan: " + "; ".join(scan.in_frame(centre, scale).sides))
+    diagonal = solid.diagonal
     with progress.stage("planes"):
-        planes = extract_planes(cloud, config.planes, random_state=rng, deadline=deadline)
+        planes = extract_planes(solid, config.planes, random_state=rng, deadline=deadline)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
     with progress.stage("structure"):
-        structured = structure(cloud, planes, config.structure)
+        structured = structure(solid, planes, config.structure)
         if len(structured) == 0:
             raise PolysimError(f"{cloud.name}: structuring left no points")
     if not config.object_scope(len(planes)):
@@ -234,11 +243,14 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("volume"):
         groups = [(c if clusters.method != "object" else -1, clusters.labels == c, clusters.plane_sets[c])
                   for c in range(clusters.count)]
-        extra = projected_inliers(cloud, planes)
+        extra = with_assumed(projected_inliers(solid, planes), scan)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
                                   extra, deadline)
         target = (problems[0].volume if problems and config.volume.source == "object"
                   else object_target(structured, extra, config.volume, diagonal, deadline))
+        if scan.is_open:  # the space the closed cloud encloses is inside, whatever sheets it holds
+            target = enclosed(target, solid.points, scan)
+            problems = [dataclasses.replace(p, volume=enclosed(p.volume, solid.points, scan)) for p in problems]
     target_cut = deadline.hit  # the volume stages stop early once the limit has passed
     with progress.stage("polytopes"):
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, deadline)]
@@ -264,8 +276,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
         # a target cut short by the time limit is no measure of the parts: then judge against a whole one
         fidelity = measure([p.mesh() for p in parts], cloud,
-                           target=None if target_cut else (target, float(structured.epsilon)))
-        fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale)
+                           target=None if target_cut else (target, float(structured.epsilon)), scan=scan)
+        fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale,
+                                       closed_sides=scan.in_frame(centre, scale).sides)
     if not sampled["downsampled"]:
         out_cloud = given
     else:
@@ -280,7 +293,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                        epsilon=float(structured.epsilon) * scale),
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
-        info={"time_limit_reached": deadline.hit, "downsample": sampled}, volume=target, fidelity=fidelity,
+        info={"time_limit_reached": deadline.hit, "downsample": sampled,
+              **({"open_scan": scan.in_frame(centre, scale).to_dict()} if scan.is_open else {})},
+        volume=target, fidelity=fidelity,
     )
 
 

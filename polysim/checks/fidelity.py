@@ -32,6 +32,8 @@ from polysim.errors import PolysimError
 from polysim.evaluation.shapes import sample_triangles
 from polysim.geometry.cloud import PointCloud
 from polysim.geometry.polytope import Polytope
+from polysim.stages.open_scan import (OpenScan, closed_cloud, closed_scan, enclosed, find_open_sides,
+                                      with_assumed)
 from polysim.stages.volume import TargetVolume
 
 #: Inside a closed surface its generalised winding number is 1, outside 0.
@@ -108,6 +110,8 @@ class Fidelity:
     mesh_iou: float | None  # None: the input is not a mesh, or bounds no solid
     failures: tuple[str, ...]
     distances: np.ndarray | None = field(default=None, compare=False, repr=False)  # per input point
+    ground_points: int = 0  # input points of a ground sheet, not the object's (not judged)
+    closed_sides: tuple[str, ...] = ()  # sides of an open scan closed by assumption (``polysim.stages.open_scan``)
 
     @property
     def passed(self) -> bool:
@@ -125,15 +129,17 @@ class Fidelity:
         for key in ("diagonal", "band", "fit_tolerance", "coverage", "volume_iou", "mesh_iou"):
             out[key] = r(out[key])
         out["failures"] = list(self.failures)
+        out["closed_sides"] = list(self.closed_sides)
         out["passed"] = self.passed
         return out
 
     def measures(self) -> str:
         """The measures in one line."""
         mesh = "" if self.mesh_iou is None else f", mesh IoU {self.mesh_iou:.3f}"
+        ground = f", {self.ground_points} ground points left out" if self.ground_points else ""
         return (f"input->parts mean {self.input_to_parts.mean:.2%} p95 {self.input_to_parts.p95:.2%} "
                 f"of diag, parts->input p95 {self.parts_to_input.p95:.2%}, coverage "
-                f"{self.coverage:.1%}, volume IoU {self.volume_iou:.3f}{mesh}")
+                f"{self.coverage:.1%}, volume IoU {self.volume_iou:.3f}{mesh}{ground}")
 
 
 def _concatenated(parts: Sequence[trimesh.Trimesh]) -> tuple[np.ndarray, np.ndarray]:
@@ -214,12 +220,13 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.count_nonzero(a & b) / either) if either else 0.0
 
 
-def target_volume(cloud: PointCloud, config=None) -> tuple[TargetVolume, float]:
+def target_volume(cloud: PointCloud, config=None, scan: OpenScan | None = None) -> tuple[TargetVolume, float]:
     """The input's own solid as ``polysim reconstruct`` builds it (planes, structuring, the whole
     object's signed-distance volume; ``config``: a ``polysim.config.Config``, default settings
     when None), seeded with 0, and the fit band ε of its planes (input units). Raw noisy points
     with outliers make a poor volume: thin plates fall between grid nodes and stray normals flip
-    nodes, so the structured samples are used."""
+    nodes, so the structured samples are used. An open scan (``scan``) is closed first, as the
+    pipeline closes it (``polysim.stages.open_scan``)."""
     from polysim.config import Config
     from polysim.geometry.frames import projected_inliers
     from polysim.solvers.problem import object_target
@@ -227,11 +234,14 @@ def target_volume(cloud: PointCloud, config=None) -> tuple[TargetVolume, float]:
     from polysim.stages.structure import structure
 
     config = Config() if config is None else config
+    scan = closed_scan(len(cloud)) if scan is None else scan
+    cloud = closed_cloud(cloud, scan, config.normals)
     planes = extract_planes(cloud, config.planes, random_state=np.random.default_rng(0))
     if len(planes) == 0:
         raise PolysimError(f"{cloud.name}: no planes found, no target volume to compare with")
     structured = structure(cloud, planes, config.structure)
-    volume = object_target(structured, projected_inliers(cloud, planes), config.volume, cloud.diagonal)
+    volume = enclosed(object_target(structured, with_assumed(projected_inliers(cloud, planes), scan), config.volume,
+                                    cloud.diagonal), cloud.points, scan)
     return volume, float(structured.epsilon)
 
 
@@ -244,28 +254,38 @@ def mesh_solid(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray] | None:
 
 def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
             thresholds: FidelityThresholds = FidelityThresholds(),
-            target: tuple[TargetVolume, float] | None = None, mesh_inside: np.ndarray | None = None) -> Fidelity:
+            target: tuple[TargetVolume, float] | None = None, mesh_inside: np.ndarray | None = None,
+            scan: OpenScan | None = None) -> Fidelity:
     """Every fidelity measure of ``parts`` against ``cloud`` (its points, oriented normals and, for a
     mesh input, its mesh) and the thresholds they miss. ``target``: the input's target volume and
     fit band ε (input units) when already known (else from :func:`target_volume`); ``mesh_inside``:
-    the mesh's solid at the target's nodes (bool, ``values``' shape) when already known."""
+    the mesh's solid at the target's nodes (bool, ``values``' shape) when already known.
+
+    An open scan (``scan``, else :func:`polysim.stages.open_scan.find_open_sides` of a cloud) is
+    judged as the object it was closed to: its ground points are left out, lengths are fractions
+    of the object's diagonal, and the assumed sides count as input for parts → input (a floor
+    where the scan has none is the closing the summary reports, not a part in empty space).
+    """
     meshes = [p.mesh() if isinstance(p, Polytope) else p for p in parts]
     if not meshes:
         raise PolysimError(f"{cloud.name}: no parts to measure")
     points = np.asarray(cloud.points, np.float64)
-    diag = float(cloud.diagonal)
+    solid = mesh_solid(cloud)
+    if scan is None:
+        scan = find_open_sides(cloud) if solid is None else closed_scan(len(points))
+    body = ~scan.ground
+    diag = float(np.linalg.norm(np.ptp(points[body], axis=0)))
     if not diag > 0:
         raise PolysimError(f"{cloud.name}: the input has no extent")
-    volume, epsilon = target_volume(cloud) if target is None else target
+    volume, epsilon = target_volume(cloud, scan=scan) if target is None else target
     band = float(epsilon) / diag
     fit = max(thresholds.fit_tolerance, thresholds.noise_scale[0] * band)
     to_parts = distance_to_union(meshes, points) / diag
     samples = boundary_samples(meshes, *_concatenated(meshes), int(thresholds.surface_samples), diag)
-    to_input = cKDTree(points).query(samples)[0] / diag
-    solid = mesh_solid(cloud)
+    to_input = cKDTree(np.vstack([points[body], scan.fill_points])).query(samples)[0] / diag
     if solid is not None:  # a mesh's solid is not empty space (the union's cracks inside it are not judged)
         to_input[inside(*solid, samples)] = 0.0
-    coverage = float(np.mean(to_parts <= fit))
+    coverage = float(np.mean(to_parts[body] <= fit))
 
     nodes = volume.nodes
     in_union = union_inside(meshes, nodes)
@@ -277,8 +297,8 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
         if in_mesh.sum() * volume.spacing**3 >= thresholds.min_solid_fraction * box:
             mesh_iou = _iou(in_union, in_mesh)
 
-    result = Fidelity(len(points), diag, band, fit, Distances.of(to_parts), Distances.of(to_input), coverage,
-                      volume_iou, mesh_iou, (), to_parts)
+    result = Fidelity(len(points), diag, band, fit, Distances.of(to_parts[body]), Distances.of(to_input), coverage,
+                      volume_iou, mesh_iou, (), to_parts, int(scan.ground.sum()), scan.sides)
     return replace(result, failures=judge(result, thresholds))
 
 

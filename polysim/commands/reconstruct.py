@@ -271,6 +271,8 @@ def summary(result, input_path, check=None) -> str:
                      + (f" ({mesh['budget_bound_hulls']} hull(s) at their budget of {cfg.max_hull_vertices} vertices / "
                         f"{cfg.max_hull_faces} faces, costing up to {mesh['budget_cost']:.4f} of the diagonal)"
                         if mesh["budget_bound_hulls"] else ""))
+    for side in (result.info.get("open_scan") or {}).get("closed_sides", ()):
+        lines.append(f"  open     {side}")
     if result.info.get("time_limit_reached"):
         lines.append(f"  warning  time limit reached ({result.config.time_limit:g} s): best result so far")
     if result.fidelity is not None:

@@ -26,9 +26,11 @@ SUFFIX = ".polytopes.json"
 
 
 def dumps(polytopes: Sequence, units: str, timings: Mapping[str, float], config: dict,
-          fidelity: dict | None = None) -> str:
+          fidelity: dict | None = None, open_scan: dict | None = None) -> str:
     """The file's text for parts with ``planes``, ``vertices``, ``faces``, ``score`` and ``cluster``;
-    ``fidelity``: the parts' measures against their input (``polysim.checks.fidelity``), if known."""
+    ``fidelity``: the parts' measures against their input (``polysim.checks.fidelity``), if known;
+    ``open_scan``: the ground left out and the sides closed by assumption
+    (``polysim.stages.open_scan.OpenScan.to_dict``), for an open scan."""
     doc = {
         "schema": SCHEMA,
         "units": units,
@@ -47,6 +49,8 @@ def dumps(polytopes: Sequence, units: str, timings: Mapping[str, float], config:
     }
     if fidelity is not None:
         doc["fidelity"] = fidelity
+    if open_scan is not None:
+        doc["open_scan"] = open_scan
     return json.dumps(doc, indent=1, sort_keys=False) + "\n"
 
 

@@ -1,0 +1,337 @@
+"""Open scans: a ground sheet under the object and sides the scanner never saw, closed by assumption.
+
+A LiDAR building has a roof and a few wall points but no floor; a house scanned on a ground sheet
+(``toy_data.bvg``) stands on one sheet with nothing under the house. Seen along the vertical
+(+z is up, as in LiDAR and in MuJoCo), a closed solid has at least two sheets in every column
+through it; a column that holds a single sheet is open on one side. This module finds
+
+* the **ground**: single-sheet, near-horizontal points in the lowest band of the cloud (the sheet
+  the object stands on, seen from above only). They are not the object; its floor is their height;
+* an **open bottom**: most near-horizontal points above that band are single-sheet (a roof with
+  nothing below it);
+
+and closes such a cloud with assumed samples: a floor over the object's footprint (its points
+projected to the ground, holes filled) at the floor height, and walls dropped from the footprint's
+rim down to the floor wherever the scan has no wall points (sparse LiDAR walls). The assumed
+samples have known outward normals; the scanned points are re-oriented against the closed cloud.
+Every later stage then sees a closed solid, and :class:`OpenScan` says which sides were assumed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from polysim.errors import PolysimError
+from polysim.geometry.cloud import PointCloud
+from polysim.io.normals import NormalConfig, estimate_normals, mean_spacing, orientation_signs, unit_vectors
+
+
+@dataclass(frozen=True)
+class OpenScanConfig:
+    """How open scans are found and closed. Lengths are fractions of the cloud's diagonal unless named
+    in point spacings.
+
+    Attributes:
+        enabled: look for a ground sheet and an open bottom at all.
+        horizontal: a point is on a near-horizontal sheet when its normal line is within this many
+            degrees of the vertical.
+        sheet_spacings, min_sheet_gap: two points of one column are on different sheets when one
+            lies farther than ``max(sheet_spacings * spacing, min_sheet_gap * diagonal)`` from the
+            other's tangent plane.
+        column_spacings: radius of a column around a point (point spacings).
+        ground_band: the ground is searched in the lowest ``ground_band`` of the cloud's height.
+        min_ground: a ground sheet holds at least this share of the points.
+        min_open: the bottom is open when at least this share of the near-horizontal points above
+            the ground band are single-sheet.
+        footprint_spacings: cell of the footprint raster (point spacings).
+    """
+
+    enabled: bool = True
+    horizontal: float = 70.0
+    sheet_spacings: float = 2.0
+    min_sheet_gap: float = 0.01
+    column_spacings: float = 2.0
+    ground_band: float = 0.08
+    min_ground: float = 0.03
+    min_open: float = 0.3
+    footprint_spacings: float = 1.5
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.horizontal < 90.0 and self.sheet_spacings > 0 and self.column_spacings > 0
+                and 0.0 < self.ground_band < 1.0 and 0.0 <= self.min_ground < 1.0 and 0.0 < self.min_open <= 1.0
+                and self.footprint_spacings > 0 and self.min_sheet_gap >= 0):
+            raise PolysimError("open_scan: horizontal in (0, 90) degrees, positive spacings, ground_band in (0, 1), "
+                               "min_ground in [0, 1), min_open in (0, 1]")
+
+
+@dataclass(frozen=True)
+class OpenScan:
+    """What :func:`find_open_sides` found.
+
+    Attributes:
+        ground: (n,) bool, the input points of a ground sheet (not part of the object).
+        floor: height (z, input units) of the ground, or of the assumed floor; None for a closed scan.
+        fill_points, fill_normals: (m, 3) the assumed samples (floor and missing walls) and their
+            outward normals.
+        walls: how many of the assumed samples are wall samples (the rest are the floor).
+        fill_groups: (m,) int64 the assumed face each assumed sample lies on (0: the floor, then one
+            per wall face), so plane groups of a vg/bvg file can take them in.
+        face_planes: (g, 4) those faces' planes ``nx ny nz d`` (outward, ``n·x = d``).
+    """
+
+    ground: np.ndarray
+    floor: float | None
+    fill_points: np.ndarray
+    fill_normals: np.ndarray
+    walls: int = 0
+    fill_groups: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    face_planes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 4)))
+
+    @property
+    def is_open(self) -> bool:
+        return bool(self.ground.any() or len(self.fill_points))
+
+    @property
+    def sides(self) -> tuple[str, ...]:
+        """One sentence per side closed by assumption (and the ground left out), for the summary."""
+        out = []
+        if self.ground.any():
+            out.append(f"ground: {int(self.ground.sum())} points of a ground sheet at z = {self.floor:.4g} "
+                       "are not the object, which stands on it")
+        if len(self.fill_points) > self.walls:
+            out.append(f"bottom: no floor was scanned; closed by a floor at z = {self.floor:.4g} under the footprint")
+        if self.walls:
+            out.append(f"walls: closed from the footprint's rim down to the floor where the scan has no "
+                       f"wall points ({self.walls} assumed samples)")
+        return tuple(out)
+
+    def in_frame(self, centre: np.ndarray, scale: float) -> "OpenScan":
+        """The same answer for the cloud moved to ``points * scale + centre``."""
+        planes = self.face_planes.copy()
+        planes[:, 3] = planes[:, 3] * scale + planes[:, :3] @ centre
+        return dataclasses.replace(self, floor=None if self.floor is None else self.floor * scale + float(centre[2]),
+                                   fill_points=self.fill_points * scale + centre, face_planes=planes)
+
+    def to_dict(self) -> dict:
+        return {"ground_points": int(self.ground.sum()),
+                "floor": None if self.floor is None else float(f"{self.floor:.6g}"),
+                "assumed_points": int(len(self.fill_points)), "closed_sides": list(self.sides)}
+
+
+def closed_scan(count: int) -> OpenScan:
+    """The answer for a closed cloud of ``count`` points: nothing removed, nothing assumed."""
+    return OpenScan(np.zeros(count, dtype=bool), None, np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+def _single_sheet(points: np.ndarray, lines: np.ndarray, rows: np.ndarray, radius: float, gap: float) -> np.ndarray:
+    """(len(rows),) bool: no other point in the vertical column of ``radius`` around each point of
+    ``rows`` lies farther than ``gap`` from its tangent plane (the column crosses one sheet only)."""
+    tree = cKDTree(points[:, :2])
+    single = np.ones(len(rows), dtype=bool)
+    k = min(48, len(points))
+    for start in range(0, len(rows), 8192):  # blocks bound memory
+        r = rows[start:start + 8192]
+        dist, idx = tree.query(points[r, :2], k=k, distance_upper_bound=radius)
+        found = np.isfinite(dist)
+        idx = np.where(found, idx, 0)
+        off = np.abs(np.einsum("ij,ikj->ik", lines[r], points[idx] - points[r][:, None, :]))
+        single[start:start + 8192] = ~np.any(found & (off > gap), axis=1)
+    return single
+
+
+def find_open_sides(cloud: PointCloud, config: OpenScanConfig = OpenScanConfig()) -> OpenScan:
+    """The ground sheet and the assumed floor and walls of ``cloud`` (see the module docstring);
+    a closed scan comes back with nothing removed or assumed. Normal signs are not used, only
+    their lines (PCA lines when the cloud has none), so unoriented file normals do not matter."""
+    pts = np.asarray(cloud.points, dtype=np.float64)
+    n = len(pts)
+    if not config.enabled or n < 50:
+        return closed_scan(n)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    diag = float(np.linalg.norm(hi - lo))
+    height = float(hi[2] - lo[2])
+    if not (diag > 0 and height > 0.05 * diag):
+        return closed_scan(n)
+    lines = unit_vectors(cloud.normals if cloud.normals is not None else estimate_normals(pts))
+    spacing = mean_spacing(pts)
+    gap = max(config.sheet_spacings * spacing, config.min_sheet_gap * diag)
+    flat = np.abs(lines[:, 2]) >= np.cos(np.radians(config.horizontal))
+    rows = np.flatnonzero(flat)
+    if not len(rows):
+        return closed_scan(n)
+    single = np.zeros(n, dtype=bool)
+    single[rows] = _single_sheet(pts, lines, rows, config.column_spacings * spacing, gap)
+    low = pts[:, 2] <= lo[2] + config.ground_band * height
+    ground = single & low
+    if ground.sum() < config.min_ground * n or (~ground).sum() < 50:
+        ground = np.zeros(n, dtype=bool)
+    body = ~ground
+    above = flat & body & ~low
+    if above.sum() < 20 or single[above].mean() < config.min_open:
+        if not ground.any():
+            return closed_scan(n)
+        return OpenScan(ground, float(np.median(pts[ground, 2])), np.zeros((0, 3)), np.zeros((0, 3)))
+    floor = float(np.median(pts[ground, 2])) if ground.any() else float(pts[body, 2].min())
+    return OpenScan(ground, floor, *_closing_samples(pts[body], floor, spacing, config))
+
+
+def footprint(xy: np.ndarray, cell: float):
+    """The region the points ``xy`` cover seen from above, as a shapely (multi)polygon with straight
+    edges: their raster cells of edge ``cell``, closed over one-cell gaps, holes filled, simplified
+    to within a cell (the staircase of a rotated building's raster becomes its walls)."""
+    import shapely
+
+    lo = xy.min(axis=0) - 2 * cell
+    shape = tuple(np.ceil((xy.max(axis=0) + 2 * cell - lo) / cell).astype(np.int64) + 1)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    closed = ndimage.binary_closing(np.pad(occupied, 2), np.ones((3, 3), bool), iterations=2)[2:-2, 2:-2]
+    filled = ndimage.binary_fill_holes(closed | occupied)
+    i, j = np.nonzero(filled)
+    cells = shapely.box(lo[0] + i * cell, lo[1] + j * cell, lo[0] + (i + 1) * cell, lo[1] + (j + 1) * cell)
+    # a rim point lies half a cell inside its cell's edge on average
+    region = shapely.union_all(cells).buffer(-0.5 * cell, join_style="mitre").simplify(cell)
+    return shapely.make_valid(region)
+
+
+def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
+                     config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
+    """(points, outward normals, wall sample count, face per sample, face planes) of the assumed floor
+    under the footprint of ``pts`` and of the walls from its rim up to the scan's top there, where no
+    scanned point is near. Each edge of the footprint is one wall face."""
+    import shapely
+    from shapely.geometry.polygon import orient
+
+    cell = config.footprint_spacings * spacing
+    region = footprint(pts[:, :2], cell)
+    lo, hi = pts[:, :2].min(axis=0) - cell, pts[:, :2].max(axis=0) + cell
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], spacing), np.arange(lo[1], hi[1], spacing), indexing="ij")
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    xy = xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
+    tree = cKDTree(pts)
+    floor_pts = np.column_stack([xy, np.full(len(xy), floor)])
+    floor_pts = floor_pts[tree.query(floor_pts, distance_upper_bound=spacing)[0] > spacing]
+    floor_nrm = np.tile([0.0, 0.0, -1.0], (len(floor_pts), 1))
+    rims, outs, faces = [], [], []
+    polygons = getattr(region, "geoms", [region])
+    for poly in polygons:  # a loop over the footprint's few polygons and their rings
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        poly = orient(poly, sign=1.0)  # exterior counter-clockwise, holes clockwise: outward is to the right
+        for ring in [poly.exterior, *poly.interiors]:
+            corners = np.asarray(ring.coords)[:, :2]
+            for a, b in zip(corners[:-1], corners[1:]):
+                length = float(np.linalg.norm(b - a))
+                if not length > 0:
+                    continue
+                t = np.arange(0.5 * spacing, length, spacing) / length
+                rims.append(a + t[:, None] * (b - a))
+                outs.append(np.tile([(b - a)[1] / length, -(b - a)[0] / length], (len(t), 1)))
+                faces.append(np.full(len(t), len(faces) + 1))
+    floor_plane = np.array([[0.0, 0.0, -1.0, -floor]])
+    if not rims:
+        return floor_pts, floor_nrm, 0, np.zeros(len(floor_pts), dtype=np.int64), floor_plane
+    rim, out, face = np.vstack(rims), np.vstack(outs), np.concatenate(faces)
+    starts = np.unique(face, return_index=True)[1]
+    wall_planes = np.column_stack([out[starts], np.zeros(len(starts)), np.einsum("ij,ij->i", out[starts], rim[starts])])
+    # the wall reaches the highest of the rim's nearest scanned points (the eaves above it)
+    dist, idx = cKDTree(pts[:, :2]).query(rim, k=min(32, len(pts)), distance_upper_bound=2.0 * cell)
+    found = np.isfinite(dist)
+    top = np.where(found, pts[np.where(found, idx, 0), 2], floor).max(axis=1)
+    counts = np.maximum(np.floor((top - floor) / spacing).astype(np.int64), 0)
+    which = np.repeat(np.arange(len(rim)), counts)
+    level = np.arange(len(which)) - np.repeat(np.cumsum(counts) - counts, counts)
+    wall_p = np.column_stack([rim[which], floor + (level + 0.5) * spacing])
+    wall_n = np.column_stack([out[which], np.zeros(len(which))])
+    keep = tree.query(wall_p, distance_upper_bound=1.5 * spacing)[0] > 1.5 * spacing
+    groups = np.concatenate([np.zeros(len(floor_pts), dtype=np.int64), face[which][keep]])
+    return (np.vstack([floor_pts, wall_p[keep]]), np.vstack([floor_nrm, wall_n[keep]]), int(keep.sum()), groups,
+            np.vstack([floor_plane, wall_planes]))
+
+
+def exterior_adjacent(points: np.ndarray, cell: float) -> np.ndarray:
+    """(n,) bool: the points whose voxel (edge ``cell``) touches the empty space connected to the
+    grid's border (the outside) once the points' voxels are dilated by one; the rest lie inside."""
+    lo = points.min(axis=0) - 3 * cell
+    ijk = np.floor((points - lo) / cell).astype(np.int64)
+    shape = tuple(ijk.max(axis=0) + 4)
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[tuple(ijk.T)] = True
+    cube = np.ones((3, 3, 3), dtype=bool)
+    empty, _ = ndimage.label(~ndimage.binary_dilation(occupied, cube))
+    outside = empty == empty[0, 0, 0]
+    near = ndimage.binary_dilation(outside, cube, iterations=2)
+    return near[tuple(ijk.T)]
+
+
+def closed_cloud(cloud: PointCloud, scan: OpenScan, config: NormalConfig = NormalConfig()) -> PointCloud:
+    """``cloud`` closed as ``scan`` assumes: without its ground, with the assumed samples, and without
+    the scanned points that end up inside the closed solid (returns through windows, walls under the
+    eaves), which would be read as surfaces inside it. Scanned normals are re-oriented outward of the
+    closed solid; the assumed ones keep their own. File plane groups (vg/bvg) are kept, and each
+    assumed face becomes one more group."""
+    if not scan.is_open:
+        return cloud
+    body = ~scan.ground
+    pts = np.vstack([cloud.points[body], scan.fill_points])
+    given = cloud.normals[body] if cloud.normals is not None else estimate_normals(cloud.points[body])
+    lines = np.vstack([unit_vectors(given), scan.fill_normals])
+    labels, equations = None, None
+    if cloud.plane_labels is not None and cloud.plane_equations is not None:
+        first = len(cloud.plane_equations)
+        labels = np.concatenate([cloud.plane_labels[body], scan.fill_groups + first])
+        equations = np.vstack([cloud.plane_equations, scan.face_planes])
+    if len(scan.fill_points):
+        keep = exterior_adjacent(pts, 2.0 * mean_spacing(pts))
+        keep[body.sum():] = True
+        pts, lines = pts[keep], lines[keep]
+        labels = None if labels is None else labels[keep]
+    fill = slice(len(pts) - len(scan.fill_points), None)
+    signs, _ = orientation_signs(pts, lines, config)
+    normals = lines * signs[:, None]
+    normals[fill] = scan.fill_normals
+    return dataclasses.replace(cloud, points=pts, normals=normals, plane_labels=labels, plane_equations=equations)
+
+
+def with_assumed(samples: tuple[np.ndarray, np.ndarray] | None, scan: OpenScan) -> tuple[np.ndarray, np.ndarray] | None:
+    """Oriented ``samples`` (points, normals) for a target volume, with ``scan``'s assumed ones
+    added: the closing sides need not lie on fitted planes to close the volume."""
+    if not len(scan.fill_points):
+        return samples
+    if samples is None:
+        return scan.fill_points, scan.fill_normals
+    return np.vstack([samples[0], scan.fill_points]), np.vstack([samples[1], scan.fill_normals])
+
+
+#: ``enclosed`` seals gaps between the closed cloud's samples up to twice this many grid nodes wide.
+GAP_NODES = 2
+
+
+def enclosed(volume, points: np.ndarray, scan: OpenScan):
+    """``volume`` (a ``polysim.stages.volume.TargetVolume``) with every node that the closed cloud's
+    ``points`` enclose made inside: the nodes of empty space not connected to the grid's border once
+    the points' nodes are dilated by ``GAP_NODES``. The band vote of a closed scan leaves such space to the
+    majority of the surface around it, which a few sheets inside an open scan (returns through
+    windows, walls under the eaves) can turn outside. An open ``scan`` only; others unchanged."""
+    if not scan.is_open:
+        return volume
+    from polysim.stages.volume import TargetVolume
+
+    shape = volume.values.shape
+    ijk = np.clip(np.rint((points - volume.origin) / volume.spacing).astype(np.int64), 0, np.array(shape) - 1)
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[tuple(ijk.T)] = True
+    cube = np.ones((3, 3, 3), dtype=bool)
+    wall = ndimage.binary_dilation(occupied, cube, iterations=GAP_NODES)
+    empty, _ = ndimage.label(~wall)
+    border = np.unique(np.concatenate([empty[[0, -1]].ravel(), empty[:, [0, -1]].ravel(), empty[:, :, [0, -1]].ravel()]))
+    inner = ~wall & ~np.isin(empty, border)
+    # back out to the nodes next to the samples, whose sign the surface's own vote decides
+    inner = ndimage.binary_dilation(inner, cube, iterations=GAP_NODES) & ~ndimage.binary_dilation(occupied, cube)
+    return TargetVolume(volume.origin, volume.spacing, np.where(inner, -np.abs(volume.values), volume.values))
