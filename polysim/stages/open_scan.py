@@ -11,8 +11,8 @@ through it; a column that holds a single sheet is open on one side. This module 
   nothing below it);
 
 and closes such a cloud with assumed samples: a floor over the object's footprint (its points
-projected to the ground, holes filled) at the floor height, and walls dropped from the footprint's
-rim down to the floor wherever the scan has no wall points (sparse LiDAR walls). The assumed
+projected to the ground, holes filled) at the floor height, and walls from the footprint's rim
+down to the floor (LiDAR walls are sparse, with gaps wider than a target volume closes). The assumed
 samples have known outward normals; the scanned points are re-oriented against the closed cloud.
 Every later stage then sees a closed solid, and :class:`OpenScan` says which sides were assumed.
 """
@@ -106,8 +106,8 @@ class OpenScan:
         if len(self.fill_points) > self.walls:
             out.append(f"bottom: no floor was scanned; closed by a floor at z = {self.floor:.4g} under the footprint")
         if self.walls:
-            out.append(f"walls: closed from the footprint's rim down to the floor where the scan has no "
-                       f"wall points ({self.walls} assumed samples)")
+            out.append(f"walls: assumed from the footprint's rim straight down to the floor, under the scanned "
+                       f"walls and across their gaps ({self.walls} assumed samples)")
         return tuple(out)
 
     def in_frame(self, centre: np.ndarray, scale: float) -> "OpenScan":
@@ -170,6 +170,8 @@ def find_open_sides(cloud: PointCloud, config: OpenScanConfig = OpenScanConfig()
     ground = single & low
     if ground.sum() < config.min_ground * n or (~ground).sum() < 50:
         ground = np.zeros(n, dtype=bool)
+    else:  # the sheet also runs on under the walls' feet, where their points stand in its columns
+        ground |= flat & (np.abs(pts[:, 2] - np.median(pts[ground, 2])) <= gap)
     body = ~ground
     above = flat & body & ~low
     if above.sum() < 20 or single[above].mean() < config.min_open:
@@ -204,7 +206,7 @@ def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
                      config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
     """(points, outward normals, wall sample count, face per sample, face planes) of the assumed floor
     under the footprint of ``pts`` and of the walls from its rim up to the scan's top there, where no
-    scanned point is near. Each edge of the footprint is one wall face."""
+    Each edge of the footprint is one wall face."""
     import shapely
     from shapely.geometry.polygon import orient
 
@@ -214,9 +216,7 @@ def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0], spacing), np.arange(lo[1], hi[1], spacing), indexing="ij")
     xy = np.column_stack([gx.ravel(), gy.ravel()])
     xy = xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
-    tree = cKDTree(pts)
     floor_pts = np.column_stack([xy, np.full(len(xy), floor)])
-    floor_pts = floor_pts[tree.query(floor_pts, distance_upper_bound=spacing)[0] > spacing]
     floor_nrm = np.tile([0.0, 0.0, -1.0], (len(floor_pts), 1))
     rims, outs, faces = [], [], []
     polygons = getattr(region, "geoms", [region])
@@ -249,9 +249,8 @@ def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
     level = np.arange(len(which)) - np.repeat(np.cumsum(counts) - counts, counts)
     wall_p = np.column_stack([rim[which], floor + (level + 0.5) * spacing])
     wall_n = np.column_stack([out[which], np.zeros(len(which))])
-    keep = tree.query(wall_p, distance_upper_bound=1.5 * spacing)[0] > 1.5 * spacing
-    groups = np.concatenate([np.zeros(len(floor_pts), dtype=np.int64), face[which][keep]])
-    return (np.vstack([floor_pts, wall_p[keep]]), np.vstack([floor_nrm, wall_n[keep]]), int(keep.sum()), groups,
+    groups = np.concatenate([np.zeros(len(floor_pts), dtype=np.int64), face[which]])
+    return (np.vstack([floor_pts, wall_p]), np.vstack([floor_nrm, wall_n]), len(wall_p), groups,
             np.vstack([floor_plane, wall_planes]))
 
 
@@ -310,7 +309,7 @@ def with_assumed(samples: tuple[np.ndarray, np.ndarray] | None, scan: OpenScan) 
 
 
 #: ``enclosed`` seals gaps between the closed cloud's samples up to twice this many grid nodes wide.
-GAP_NODES = 2
+GAP_NODES = 4
 
 
 def enclosed(volume, points: np.ndarray, scan: OpenScan):
