@@ -106,8 +106,8 @@ class OpenScan:
         if len(self.fill_points) > self.walls:
             out.append(f"bottom: no floor was scanned; closed by a floor at z = {self.floor:.4g} under the footprint")
         if self.walls:
-            out.append(f"walls: assumed from the footprint's rim straight down to the floor, under the scanned "
-                       f"walls and across their gaps ({self.walls} assumed samples)")
+            out.append("walls: assumed from the footprint's rim straight down to the floor, under the scanned "
+                       "walls and across their gaps")
         return tuple(out)
 
     def in_frame(self, centre: np.ndarray, scale: float) -> "OpenScan":
