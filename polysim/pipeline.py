@@ -36,7 +36,7 @@ from polysim.solvers.problem import PolytopeCandidate, build_problems, object_ta
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.mesh_decompose import decompose, inside_fraction
-from polysim.stages.open_scan import closed_cloud, enclosed, find_open_sides, with_assumed
+from polysim.stages.open_scan import closed_cloud, enclosed, extract_closed_planes, find_open_sides, with_assumed
 from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
 from polysim.geometry.frames import planes_from_unit_frame, unit_frame
@@ -228,7 +228,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         progress.message("open scan: " + "; ".join(scan.in_frame(centre, scale).sides))
     diagonal = solid.diagonal
     with progress.stage("planes"):
-        planes = extract_planes(solid, config.planes, random_state=rng, deadline=deadline)
+        planes = extract_closed_planes(solid, scan, extract_planes, config.planes, random_state=rng, deadline=deadline)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
     with progress.stage("structure"):

@@ -59,8 +59,11 @@ def test_a_box_without_its_floor_is_closed_at_its_lowest_points():
     # the floor spans the footprint: 0.6 x 0.4 within a few point spacings
     assert np.ptp(assumed[:, 0]) == pytest.approx(0.6, abs=0.05) and np.ptp(assumed[:, 1]) == pytest.approx(0.4, abs=0.05)
     closed = closed_cloud(cloud, scan)
-    roof = closed.normals[:len(cloud)][cloud.normals[:, 2] > 0.9]
-    assert np.mean(roof[:, 2] > 0) > 0.99  # the scanned top stays outward of the closed box
+    scanned = len(closed) - len(scan.fill_points)
+    assert scanned >= 0.98 * len(cloud)  # the box's own points are on the closed surface, none inside it
+    normals = closed.normals[:scanned]
+    top = (closed.points[:scanned, 2] > cloud.points[:, 2].max() - 0.01) & (np.abs(normals[:, 2]) > 0.9)
+    assert np.mean(normals[top, 2] > 0) > 0.99  # the scanned top stays outward
 
 
 def test_a_box_on_a_ground_sheet_leaves_the_sheet_out():

@@ -32,8 +32,8 @@ from polysim.errors import PolysimError
 from polysim.evaluation.shapes import sample_triangles
 from polysim.geometry.cloud import PointCloud
 from polysim.geometry.polytope import Polytope
-from polysim.stages.open_scan import (OpenScan, closed_cloud, closed_scan, enclosed, find_open_sides,
-                                      with_assumed)
+from polysim.stages.open_scan import (OpenScan, closed_cloud, closed_scan, enclosed, extract_closed_planes,
+                                      find_open_sides, with_assumed)
 from polysim.stages.volume import TargetVolume
 
 #: Inside a closed surface its generalised winding number is 1, outside 0.
@@ -109,7 +109,7 @@ class Fidelity:
     volume_iou: float
     mesh_iou: float | None  # None: the input is not a mesh, or bounds no solid
     failures: tuple[str, ...]
-    distances: np.ndarray | None = field(default=None, compare=False, repr=False)  # per input point
+    distances: np.ndarray | None = field(default=None, compare=False, repr=False)  # per input point (ground: NaN)
     ground_points: int = 0  # input points of a ground sheet, not the object's (not judged)
     closed_sides: tuple[str, ...] = ()  # sides of an open scan closed by assumption (``polysim.stages.open_scan``)
 
@@ -236,7 +236,7 @@ def target_volume(cloud: PointCloud, config=None, scan: OpenScan | None = None) 
     config = Config() if config is None else config
     scan = closed_scan(len(cloud)) if scan is None else scan
     cloud = closed_cloud(cloud, scan, config.normals)
-    planes = extract_planes(cloud, config.planes, random_state=np.random.default_rng(0))
+    planes = extract_closed_planes(cloud, scan, extract_planes, config.planes, random_state=np.random.default_rng(0))
     if len(planes) == 0:
         raise PolysimError(f"{cloud.name}: no planes found, no target volume to compare with")
     structured = structure(cloud, planes, config.structure)
@@ -298,7 +298,8 @@ def measure(parts: Sequence[trimesh.Trimesh | Polytope], cloud: PointCloud,
             mesh_iou = _iou(in_union, in_mesh)
 
     result = Fidelity(len(points), diag, band, fit, Distances.of(to_parts[body]), Distances.of(to_input), coverage,
-                      volume_iou, mesh_iou, (), to_parts, int(scan.ground.sum()), scan.sides)
+                      volume_iou, mesh_iou, (), np.where(scan.ground, np.nan, to_parts), int(scan.ground.sum()),
+                      scan.sides)
     return replace(result, failures=judge(result, thresholds))
 
 

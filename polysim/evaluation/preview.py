@@ -31,14 +31,18 @@ PALETTE = np.array([
 ])
 MAX_POINTS = 2500
 #: Colours of the input points by their distance to the parts, in multiples of the fit tolerance:
-#: within it, up to 2x, up to 4x, beyond (green, yellow, orange, red).
-DISTANCE_COLOURS = np.array([[0.10, 0.62, 0.20], [0.85, 0.75, 0.05], [0.95, 0.45, 0.05], [0.85, 0.05, 0.05]])
+#: within it, up to 2x, up to 4x, beyond (green, yellow, orange, red); grey for points not judged
+#: (NaN: an open scan's ground sheet).
+DISTANCE_COLOURS = np.array([[0.10, 0.62, 0.20], [0.85, 0.75, 0.05], [0.95, 0.45, 0.05], [0.85, 0.05, 0.05],
+                             [0.62, 0.62, 0.62]])
 DISTANCE_STEPS = (1.0, 2.0, 4.0)
 
 
 def distance_bins(distances: np.ndarray, tolerance: float) -> np.ndarray:
-    """(n,) index into ``DISTANCE_COLOURS`` of each distance (same units as ``tolerance``)."""
-    return np.digitize(np.asarray(distances, np.float64), tolerance * np.asarray(DISTANCE_STEPS), right=True)
+    """(n,) index into ``DISTANCE_COLOURS`` of each distance (same units as ``tolerance``; NaN: grey)."""
+    distances = np.asarray(distances, np.float64)
+    bins = np.digitize(distances, tolerance * np.asarray(DISTANCE_STEPS), right=True)
+    return np.where(np.isnan(distances), len(DISTANCE_STEPS) + 1, bins)
 
 
 def _subsample(points: np.ndarray, count: int) -> np.ndarray:

@@ -179,7 +179,7 @@ def find_open_sides(cloud: PointCloud, config: OpenScanConfig = OpenScanConfig()
             return closed_scan(n)
         return OpenScan(ground, float(np.median(pts[ground, 2])), np.zeros((0, 3)), np.zeros((0, 3)))
     floor = float(np.median(pts[ground, 2])) if ground.any() else float(pts[body, 2].min())
-    return OpenScan(ground, floor, *_closing_samples(pts[body], floor, spacing, config))
+    return OpenScan(ground, floor, *_closing_samples(pts[body], lines[body], floor, spacing, config))
 
 
 def footprint(xy: np.ndarray, cell: float):
@@ -202,18 +202,25 @@ def footprint(xy: np.ndarray, cell: float):
     return shapely.make_valid(region)
 
 
-def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
+#: Assumed samples are this many scan spacings apart: dense enough to close the target volume,
+#: sparse enough not to outweigh the scanned sheets in plane detection.
+FILL_SPACINGS = 2.0
+
+
+def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: float,
                      config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
     """(points, outward normals, wall sample count, face per sample, face planes) of the assumed floor
-    under the footprint of ``pts`` and of the walls from its rim up to the scan's top there, where no
-    Each edge of the footprint is one wall face."""
+    under the footprint of ``pts`` (normal ``lines``) and of the walls from its rim up to the scan's
+    top there. Each edge of the footprint is one wall face, moved in under the eaves to the scanned
+    wall points below it when there are some (``_wall_insets``)."""
     import shapely
     from shapely.geometry.polygon import orient
 
     cell = config.footprint_spacings * spacing
     region = footprint(pts[:, :2], cell)
     lo, hi = pts[:, :2].min(axis=0) - cell, pts[:, :2].max(axis=0) + cell
-    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], spacing), np.arange(lo[1], hi[1], spacing), indexing="ij")
+    step = FILL_SPACINGS * spacing
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step), indexing="ij")
     xy = np.column_stack([gx.ravel(), gy.ravel()])
     xy = xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
     floor_pts = np.column_stack([xy, np.full(len(xy), floor)])
@@ -230,7 +237,7 @@ def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
                 length = float(np.linalg.norm(b - a))
                 if not length > 0:
                     continue
-                t = np.arange(0.5 * spacing, length, spacing) / length
+                t = np.arange(0.5 * step, length, step) / length
                 rims.append(a + t[:, None] * (b - a))
                 outs.append(np.tile([(b - a)[1] / length, -(b - a)[0] / length], (len(t), 1)))
                 faces.append(np.full(len(t), len(faces) + 1))
@@ -238,20 +245,48 @@ def _closing_samples(pts: np.ndarray, floor: float, spacing: float,
     if not rims:
         return floor_pts, floor_nrm, 0, np.zeros(len(floor_pts), dtype=np.int64), floor_plane
     rim, out, face = np.vstack(rims), np.vstack(outs), np.concatenate(faces)
+    rim = rim - _wall_insets(pts, lines, rim, out, face, cell)[face - 1, None] * out
     starts = np.unique(face, return_index=True)[1]
     wall_planes = np.column_stack([out[starts], np.zeros(len(starts)), np.einsum("ij,ij->i", out[starts], rim[starts])])
     # the wall reaches the highest of the rim's nearest scanned points (the eaves above it)
     dist, idx = cKDTree(pts[:, :2]).query(rim, k=min(32, len(pts)), distance_upper_bound=2.0 * cell)
     found = np.isfinite(dist)
     top = np.where(found, pts[np.where(found, idx, 0), 2], floor).max(axis=1)
-    counts = np.maximum(np.floor((top - floor) / spacing).astype(np.int64), 0)
+    counts = np.maximum(np.floor((top - floor) / step).astype(np.int64), 0)
     which = np.repeat(np.arange(len(rim)), counts)
     level = np.arange(len(which)) - np.repeat(np.cumsum(counts) - counts, counts)
-    wall_p = np.column_stack([rim[which], floor + (level + 0.5) * spacing])
+    wall_p = np.column_stack([rim[which], floor + (level + 0.5) * step])
     wall_n = np.column_stack([out[which], np.zeros(len(which))])
     groups = np.concatenate([np.zeros(len(floor_pts), dtype=np.int64), face[which]])
     return (np.vstack([floor_pts, wall_p]), np.vstack([floor_nrm, wall_n]), len(wall_p), groups,
             np.vstack([floor_plane, wall_planes]))
+
+
+def _wall_insets(pts: np.ndarray, lines: np.ndarray, rim: np.ndarray, out: np.ndarray, face: np.ndarray,
+                 cell: float, reach: float = 8.0) -> np.ndarray:
+    """(faces,) how far (input units) each footprint edge's wall stands inside the rim: the median
+    depth of the scanned wall points (near-vertical sheets) within ``reach`` cells inward of its
+    rim samples, for edges where at least a third of the samples see such points; else 0. A roof's
+    eaves overhang its walls, and LiDAR sees a few points of those walls."""
+    wall = np.abs(lines[:, 2]) < np.sin(np.radians(20.0))
+    insets = np.zeros(int(face.max()))
+    if wall.sum() < 3:
+        return insets
+    at = pts[wall, :2]
+    dist, idx = cKDTree(at).query(rim, k=min(16, len(at)), distance_upper_bound=reach * cell)
+    found = np.isfinite(dist)
+    offset = at[np.where(found, idx, 0)] - rim[:, None, :]
+    depth = -np.einsum("ikj,ij->ik", offset, out)
+    along = np.abs(np.einsum("ikj,ij->ik", offset, np.column_stack([-out[:, 1], out[:, 0]])))
+    valid = found & (depth >= -cell) & (along <= 1.5 * cell)
+    seen = valid.any(axis=1)
+    per_rim = np.zeros(len(rim))
+    per_rim[seen] = np.nanmedian(np.where(valid[seen], depth[seen], np.nan), axis=1)
+    for f in np.unique(face):  # a loop over the footprint's edges (tens)
+        rows = face == f
+        if seen[rows].mean() >= 1.0 / 3.0:
+            insets[f - 1] = max(0.0, float(np.median(per_rim[rows & seen])))
+    return insets
 
 
 def exterior_adjacent(points: np.ndarray, cell: float) -> np.ndarray:
@@ -334,3 +369,20 @@ def enclosed(volume, points: np.ndarray, scan: OpenScan):
     # back out to the nodes next to the samples, whose sign the surface's own vote decides
     inner = ndimage.binary_dilation(inner, cube, iterations=GAP_NODES) & ~ndimage.binary_dilation(occupied, cube)
     return TargetVolume(volume.origin, volume.spacing, np.where(inner, -np.abs(volume.values), volume.values))
+
+
+def extract_closed_planes(closed: PointCloud, scan: OpenScan, extract, *args, **kwargs):
+    """The planes of a cloud closed by ``scan`` (:func:`closed_cloud`): ``extract`` (the plane stage,
+    called with ``*args, **kwargs``) on its scanned points only, and each assumed face as one more
+    plane of its assumed samples. The assumed samples are exact, so among noisy scanned points
+    they would make the plane detection's noise band too narrow for the scan; and their faces are
+    known. A cloud with plane groups (vg/bvg) or a closed scan goes to ``extract`` whole."""
+    fill = len(scan.fill_points)
+    if not fill or closed.plane_labels is not None:
+        return extract(closed, *args, **kwargs)
+    from polysim.stages.planes import Planes
+
+    scanned = closed.subset(np.arange(len(closed) - fill))
+    planes = extract(scanned, *args, **kwargs)
+    labels = np.concatenate([planes.labels, scan.fill_groups + len(planes.equations)])
+    return Planes(np.vstack([planes.equations, scan.face_planes]), labels.astype(np.int64))
