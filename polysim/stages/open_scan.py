@@ -343,14 +343,16 @@ def with_assumed(samples: tuple[np.ndarray, np.ndarray] | None, scan: OpenScan) 
     return np.vstack([samples[0], scan.fill_points]), np.vstack([samples[1], scan.fill_normals])
 
 
-#: ``enclosed`` seals gaps between the closed cloud's samples up to twice this many grid nodes wide.
-GAP_NODES = 4
+#: ``enclosed`` seals gaps between the closed cloud's samples up to twice this many point spacings wide.
+GAP_SPACINGS = 2.5
+#: ... and at least this many grid nodes wide.
+MIN_GAP_NODES = 4
 
 
 def enclosed(volume, points: np.ndarray, scan: OpenScan):
     """``volume`` (a ``polysim.stages.volume.TargetVolume``) with every node that the closed cloud's
     ``points`` enclose made inside: the nodes of empty space not connected to the grid's border once
-    the points' nodes are dilated by ``GAP_NODES``. The band vote of a closed scan leaves such space to the
+    the points' nodes are dilated by ``GAP_SPACINGS`` point spacings (at least ``MIN_GAP_NODES``). The band vote of a closed scan leaves such space to the
     majority of the surface around it, which a few sheets inside an open scan (returns through
     windows, walls under the eaves) can turn outside. An open ``scan`` only; others unchanged."""
     if not scan.is_open:
@@ -362,12 +364,13 @@ def enclosed(volume, points: np.ndarray, scan: OpenScan):
     occupied = np.zeros(shape, dtype=bool)
     occupied[tuple(ijk.T)] = True
     cube = np.ones((3, 3, 3), dtype=bool)
-    wall = ndimage.binary_dilation(occupied, cube, iterations=GAP_NODES)
+    reach = max(MIN_GAP_NODES, int(np.ceil(GAP_SPACINGS * mean_spacing(points) / volume.spacing)))
+    wall = ndimage.binary_dilation(occupied, cube, iterations=reach)
     empty, _ = ndimage.label(~wall)
     border = np.unique(np.concatenate([empty[[0, -1]].ravel(), empty[:, [0, -1]].ravel(), empty[:, :, [0, -1]].ravel()]))
     inner = ~wall & ~np.isin(empty, border)
     # back out to the nodes next to the samples, whose sign the surface's own vote decides
-    inner = ndimage.binary_dilation(inner, cube, iterations=GAP_NODES) & ~ndimage.binary_dilation(occupied, cube)
+    inner = ndimage.binary_dilation(inner, cube, iterations=reach) & ~ndimage.binary_dilation(occupied, cube)
     return TargetVolume(volume.origin, volume.spacing, np.where(inner, -np.abs(volume.values), volume.values))
 
 
