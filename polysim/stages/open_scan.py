@@ -128,20 +128,34 @@ def closed_scan(count: int) -> OpenScan:
     return OpenScan(np.zeros(count, dtype=bool), None, np.zeros((0, 3)), np.zeros((0, 3)))
 
 
-def _single_sheet(points: np.ndarray, lines: np.ndarray, rows: np.ndarray, radius: float, gap: float) -> np.ndarray:
-    """(len(rows),) bool: no other point in the vertical column of ``radius`` around each point of
-    ``rows`` lies farther than ``gap`` from its tangent plane (the column crosses one sheet only)."""
+def _single_sheet(points: np.ndarray, lines: np.ndarray, rows: np.ndarray, spacings: float, gap: float) -> np.ndarray:
+    """(len(rows),) bool: no other point in the vertical column around each point of ``rows`` lies
+    farther than ``gap`` from its tangent plane (the column crosses one sheet only). The column's
+    radius is ``spacings`` times the point's own spacing (its 4th neighbour's distance / 2), but no
+    less than the 90th percentile of those: a face scanned ten times denser than the rest must still
+    see the sparse sheet across from it."""
+    local = 0.5 * cKDTree(points).query(points[rows], k=min(5, len(points)))[0][:, -1]
+    local = np.maximum(local, np.percentile(local, 90))  # the other sheet may be scanned sparser
     tree = cKDTree(points[:, :2])
     single = np.ones(len(rows), dtype=bool)
     k = min(48, len(points))
     for start in range(0, len(rows), 8192):  # blocks bound memory
         r = rows[start:start + 8192]
-        dist, idx = tree.query(points[r, :2], k=k, distance_upper_bound=radius)
-        found = np.isfinite(dist)
-        idx = np.where(found, idx, 0)
+        dist, idx = tree.query(points[r, :2], k=k)
+        found = dist.reshape(len(r), -1) <= spacings * local[start:start + 8192, None]
+        idx = idx.reshape(len(r), -1)
         off = np.abs(np.einsum("ij,ikj->ik", lines[r], points[idx] - points[r][:, None, :]))
         single[start:start + 8192] = ~np.any(found & (off > gap), axis=1)
     return single
+
+
+def _apron(pts: np.ndarray, ground: np.ndarray, spacing: float, config: OpenScanConfig) -> bool:
+    """Whether most ``ground`` candidates lie outside the footprint of the other points: a ground
+    sheet reaches out around the object, a closed object's own bottom face lies under it."""
+    import shapely
+
+    region = footprint(pts[~ground, :2], config.footprint_spacings * spacing)
+    return bool(np.mean(~shapely.contains_xy(region, pts[ground, 0], pts[ground, 1])) >= 0.5)
 
 
 def find_open_sides(cloud: PointCloud, config: OpenScanConfig = OpenScanConfig()) -> OpenScan:
@@ -165,10 +179,10 @@ def find_open_sides(cloud: PointCloud, config: OpenScanConfig = OpenScanConfig()
     if not len(rows):
         return closed_scan(n)
     single = np.zeros(n, dtype=bool)
-    single[rows] = _single_sheet(pts, lines, rows, config.column_spacings * spacing, gap)
+    single[rows] = _single_sheet(pts, lines, rows, config.column_spacings, gap)
     low = pts[:, 2] <= lo[2] + config.ground_band * height
     ground = single & low
-    if ground.sum() < config.min_ground * n or (~ground).sum() < 50:
+    if ground.sum() < config.min_ground * n or (~ground).sum() < 50 or not _apron(pts, ground, spacing, config):
         ground = np.zeros(n, dtype=bool)
     else:  # the sheet also runs on under the walls' feet, where their points stand in its columns
         ground |= flat & (np.abs(pts[:, 2] - np.median(pts[ground, 2])) <= gap)
