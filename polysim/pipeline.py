@@ -28,11 +28,12 @@ from polysim.geometry.frames import projected_inliers
 from polysim.geometry.vertices import checked_polytope
 from polysim.io import polytopes_json
 from polysim.io.downsample import downsample
-from polysim.io.mesh_solid import is_mesh_file, load_mesh_solid
+from polysim.io.mesh_solid import SolidConfig, is_mesh_file, load_mesh_solid
 from polysim.io.normals import NormalConfig
 from polysim.solvers import SOLVERS
 from polysim.solvers.exact import merge_problems
 from polysim.solvers.problem import PolytopeCandidate, build_problems, object_target
+from polysim.stages.cloud_solid import cloud_solid, misfit
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.mesh_decompose import decompose, inside_fraction
@@ -223,16 +224,16 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             cloud = io.fill_normals(cloud, config.normals)
     with progress.stage("open sides"):  # a ground sheet left out, a missing floor and walls assumed
         scan = find_open_sides(cloud, config.open_scan)
-        solid = closed_cloud(cloud, scan, config.normals)
+        sealed = closed_cloud(cloud, scan, config.normals)
     if scan.sides:
         progress.message("open scan: " + "; ".join(scan.in_frame(centre, scale).sides))
-    diagonal = solid.diagonal
+    diagonal = sealed.diagonal
     with progress.stage("planes"):
-        planes = extract_closed_planes(solid, scan, extract_planes, config.planes, random_state=rng, deadline=deadline)
+        planes = extract_closed_planes(sealed, scan, extract_planes, config.planes, random_state=rng, deadline=deadline)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
     with progress.stage("structure"):
-        structured = structure(solid, planes, config.structure)
+        structured = structure(sealed, planes, config.structure)
         if len(structured) == 0:
             raise PolysimError(f"{cloud.name}: structuring left no points")
     if not config.object_scope(len(planes)):
@@ -248,14 +249,14 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("volume"):
         groups = [(c if clusters.method != "object" else -1, clusters.labels == c, clusters.plane_sets[c])
                   for c in range(clusters.count)]
-        extra = with_assumed(projected_inliers(solid, planes), scan)
+        extra = with_assumed(projected_inliers(sealed, planes), scan)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
                                   extra, deadline)
         target = (problems[0].volume if problems and config.volume.source == "object"
                   else object_target(structured, extra, config.volume, diagonal, deadline))
         if scan.is_open:  # the space the closed cloud encloses is inside, whatever sheets it holds
-            target = enclosed(target, solid.points, scan)
-            problems = [dataclasses.replace(p, volume=enclosed(p.volume, solid.points, scan)) for p in problems]
+            target = enclosed(target, sealed.points, scan)
+            problems = [dataclasses.replace(p, volume=enclosed(p.volume, sealed.points, scan)) for p in problems]
     target_cut = deadline.hit  # the volume stages stop early once the limit has passed
     with progress.stage("polytopes"):
         search = portion(deadline, SEARCH_SHARE)
@@ -279,6 +280,14 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                     parts.append(_part(dataclasses.replace(c, polytope=closed)))
             except PolysimError:
                 continue
+    with progress.stage("curved"):  # what the planes do not explain within the tolerance: the cloud's solid decomposed
+        fitted, solid, curved = _curved_parts(sealed, planes, parts, config, diagonal, deadline)
+    band = float(structured.epsilon)  # the fit band fidelity allows: the noise, or the tolerance the parts were fitted to
+    if fitted is not None:
+        parts, target = fitted, solid
+        band = float(config.mesh.tolerance) * float(diagonal)
+        progress.message(f"curved surfaces: {len(parts)} parts fitted to the cloud's solid within the tolerance "
+                         f"({config.mesh.tolerance:g} of the diagonal)")
     if not parts:
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
@@ -288,7 +297,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             keep = np.sort(rng.choice(len(cloud), FIDELITY_POINTS_AT_LIMIT, replace=False))
             judged, judged_scan = cloud.subset(keep), dataclasses.replace(scan, ground=scan.ground[keep])
         fidelity = measure([p.mesh() for p in parts], judged,
-                           target=None if target_cut else (target, float(structured.epsilon)), scan=judged_scan)
+                           target=None if target_cut else (target, band), scan=judged_scan)
         fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale,
                                        distances=fidelity.distances if judged is cloud else None,
                                        closed_sides=scan.in_frame(centre, scale).sides)
@@ -306,10 +315,50 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                        epsilon=float(structured.epsilon) * scale),
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
-        info={"time_limit_reached": deadline.hit, "downsample": sampled,
+        info={"time_limit_reached": deadline.hit, "downsample": sampled, "curved": curved,
               **({"open_scan": scan.in_frame(centre, scale).to_dict()} if scan.is_open else {})},
         volume=target, fidelity=fidelity,
     )
+
+
+#: The plane pipeline's parts stand while they miss or overshoot less than this fraction of the
+#: cloud's solid by more than the tolerance (``polysim.stages.cloud_solid.misfit``).
+CURVED_MISFIT = 0.05
+
+
+def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: Config, diagonal: float,
+                  deadline: Deadline) -> tuple[list[Part] | None, TargetVolume | None, dict]:
+    """Parts fitted to the cloud's solid (``polysim.stages.cloud_solid``) by the mesh decomposition
+    within ``config.mesh``'s tolerance, that solid's target volume, and what was measured
+    (``misfit`` of the planes' parts and of these), when the plane pipeline's ``parts`` miss the
+    solid by more than ``CURVED_MISFIT`` and these miss it less; else None, None and the measures."""
+    info: dict = {"used": False}
+    if deadline.hit:
+        return None, None, info
+    tolerance = float(config.mesh.tolerance) * float(diagonal)
+    try:
+        solid = cloud_solid(cloud, planes, config.volume, diagonal, deadline)
+    except PolysimError:  # the cloud encloses nothing (a sheet): the planes' parts stand
+        return None, None, info
+    info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
+    if before <= CURVED_MISFIT or deadline.expired():  # the decomposition cannot stop early: not past the limit
+        return None, None, info
+    # fitted on the mesh path's grid, finer than the volume stage's: the parts answer to it within the tolerance
+    fine = dataclasses.replace(config.volume, spacing=min(config.volume.spacing, 1.0 / SolidConfig().resolution))
+    try:
+        solid = cloud_solid(cloud, planes, fine, diagonal, deadline)
+    except PolysimError:
+        return None, None, info
+    info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
+    if before <= CURVED_MISFIT:  # the finer solid is the judge: within it, the planes' parts stand
+        return None, None, info
+    hulls = decompose(solid, config.mesh).hulls
+    fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
+    info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0
+    if after >= before:
+        return None, None, info
+    info["used"] = True
+    return fitted, solid_target(solid.inside, solid.origin, solid.spacing), info
 
 
 def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progress) -> dict | None:
