@@ -37,6 +37,7 @@ from polysim.stages.cloud_solid import cloud_solid, misfit
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
 from polysim.stages.mesh_decompose import decompose, inside_fraction
+from polysim.stages.open_scan import closed_cloud, enclosed, extract_closed_planes, find_open_sides, with_assumed
 from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
 from polysim.geometry.frames import planes_from_unit_frame, unit_frame
@@ -100,7 +101,9 @@ class Reconstruction:
             (``polysim.checks.fidelity.Fidelity``), also written to the JSON.
         info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
             (``polysim.io.downsample.downsample``'s info: ``downsampled``, ``input_points``,
-            ``output_points``, ``cell``...).
+            ``output_points``, ``cell``...) and, for an open scan, ``open_scan``
+            (``polysim.stages.open_scan.OpenScan.to_dict``: ground points left out, the floor
+            height and the sides closed by assumption, input units).
     """
 
     polytopes: list[Part]
@@ -126,7 +129,8 @@ class Reconstruction:
         writes an empty timings table so the file depends only on input, config and seed."""
         return polytopes_json.dumps(self.polytopes, self.units, self.timings if timings else {},
                                     self.config.to_dict(),
-                                    self.fidelity.to_dict() if self.fidelity is not None else None)
+                                    self.fidelity.to_dict() if self.fidelity is not None else None,
+                                    self.info.get("open_scan"))
 
     def write_json(self, path: str | os.PathLike, timings: bool = False) -> Path:
         """Write :meth:`to_json` atomically (temp file in the same folder, then rename)."""
@@ -218,13 +222,18 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     if cloud.normals is None:  # estimated at the density the stages work at: on a dense noisy cloud a
         with progress.stage("normals"):  # point's k neighbours span less than the noise
             cloud = io.fill_normals(cloud, config.normals)
-    diagonal = cloud.diagonal
+    with progress.stage("open sides"):  # a ground sheet left out, a missing floor and walls assumed
+        scan = find_open_sides(cloud, config.open_scan)
+        sealed = closed_cloud(cloud, scan, config.normals)
+    if scan.sides:
+        progress.message("open scan: " + "; ".join(scan.in_frame(centre, scale).sides))
+    diagonal = sealed.diagonal
     with progress.stage("planes"):
-        planes = extract_planes(cloud, config.planes, random_state=rng, deadline=deadline)
+        planes = extract_closed_planes(sealed, scan, extract_planes, config.planes, random_state=rng, deadline=deadline)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
     with progress.stage("structure"):
-        structured = structure(cloud, planes, config.structure)
+        structured = structure(sealed, planes, config.structure)
         if len(structured) == 0:
             raise PolysimError(f"{cloud.name}: structuring left no points")
     if not config.object_scope(len(planes)):
@@ -240,11 +249,14 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
     with progress.stage("volume"):
         groups = [(c if clusters.method != "object" else -1, clusters.labels == c, clusters.plane_sets[c])
                   for c in range(clusters.count)]
-        extra = projected_inliers(cloud, planes)
+        extra = with_assumed(projected_inliers(sealed, planes), scan)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
                                   extra, deadline)
         target = (problems[0].volume if problems and config.volume.source == "object"
                   else object_target(structured, extra, config.volume, diagonal, deadline))
+        if scan.is_open:  # the space the closed cloud encloses is inside, whatever sheets it holds
+            target = enclosed(target, sealed.points, scan)
+            problems = [dataclasses.replace(p, volume=enclosed(p.volume, sealed.points, scan)) for p in problems]
     target_cut = deadline.hit  # the volume stages stop early once the limit has passed
     with progress.stage("polytopes"):
         search = portion(deadline, SEARCH_SHARE)
@@ -269,7 +281,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             except PolysimError:
                 continue
     with progress.stage("curved"):  # what the planes do not explain within the tolerance: the cloud's solid decomposed
-        fitted, solid, curved = _curved_parts(cloud, planes, parts, config, diagonal, deadline)
+        fitted, solid, curved = _curved_parts(sealed, planes, parts, config, diagonal, deadline)
     band = float(structured.epsilon)  # the fit band fidelity allows: the noise, or the tolerance the parts were fitted to
     if fitted is not None:
         parts, target = fitted, solid
@@ -280,13 +292,15 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         raise PolysimError(f"{cloud.name}: no convex part fits the points")
     with progress.stage("fidelity"):  # in the unit frame (its lengths are fractions of the diagonal)
         # a target cut short by the time limit is no measure of the parts: then judge against a whole one
-        judged = cloud
+        judged, judged_scan = cloud, scan
         if deadline.hit and len(cloud) > FIDELITY_POINTS_AT_LIMIT:  # its cost grows with the points
-            judged = cloud.subset(np.sort(rng.choice(len(cloud), FIDELITY_POINTS_AT_LIMIT, replace=False)))
+            keep = np.sort(rng.choice(len(cloud), FIDELITY_POINTS_AT_LIMIT, replace=False))
+            judged, judged_scan = cloud.subset(keep), dataclasses.replace(scan, ground=scan.ground[keep])
         fidelity = measure([p.mesh() for p in parts], judged,
-                           target=None if target_cut else (target, band))
+                           target=None if target_cut else (target, band), scan=judged_scan)
         fidelity = dataclasses.replace(fidelity, diagonal=float(fidelity.diagonal) * scale,
-                                       distances=fidelity.distances if judged is cloud else None)
+                                       distances=fidelity.distances if judged is cloud else None,
+                                       closed_sides=scan.in_frame(centre, scale).sides)
     if not sampled["downsampled"]:
         out_cloud = given
     else:
@@ -301,8 +315,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                        epsilon=float(structured.epsilon) * scale),
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
-        info={"time_limit_reached": deadline.hit, "downsample": sampled, "curved": curved}, volume=target,
-        fidelity=fidelity,
+        info={"time_limit_reached": deadline.hit, "downsample": sampled, "curved": curved,
+              **({"open_scan": scan.in_frame(centre, scale).to_dict()} if scan.is_open else {})},
+        volume=target, fidelity=fidelity,
     )
 
 
