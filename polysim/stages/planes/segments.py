@@ -11,6 +11,7 @@ from polysim.util.deadline import Deadline, expired
 from polysim.geometry.frames import plane_basis
 from polysim.io.normals import knn, unit_vectors
 from polysim.stages.planes.config import PlaneConfig
+from polysim.stages.planes.sheets import two_sheets
 from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, local_pca,
                                            _moments, _Noise, _noise, _normal_sums, _orient, _refit)
 
@@ -93,6 +94,23 @@ def _largest_piece(members: np.ndarray, idx: np.ndarray, size: int) -> np.ndarra
     return members[comp == np.argmax(np.bincount(comp))]
 
 
+def _two_flat_sheets(ctx: _Context, members: np.ndarray, eps: float) -> list[np.ndarray]:
+    """``members`` (sample indices) as two parallel flat faces when ``two_sheets`` splits them and
+    neither part is curved, else []: a step between faces closer than the noise also looks like a
+    bend to ``_is_curved``."""
+    upper = two_sheets(ctx.points[members], ctx.normals[members], _principal(ctx.normals[members]),
+                       ctx.noise.position, ctx.min_support)
+    if upper is None:
+        return []
+    parts = [members[~upper], members[upper]]
+    for part in parts:
+        n = _principal(ctx.normals[part])
+        d = float(np.mean(ctx.points[part] @ n))
+        if _is_curved(ctx.points[part[ctx.flat[part]]], n, d, eps, ctx.config.curved_fraction):
+            return []
+    return parts
+
+
 def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
                         rng: np.random.Generator) -> list[np.ndarray]:
     """Planar segments (sample indices) inside one grown region: the whole region when one plane
@@ -101,8 +119,12 @@ def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
     pts, nrm, flat = ctx.points[region], ctx.normals[region], ctx.flat[region]
     n, d = _fit_like(pts, nrm, _principal(nrm), ctx.noise)
     n, d, mask = _refine(pts, nrm, flat, n, d, eps, ctx.angle, ctx.noise)
-    if mask.mean() >= cfg.region_fraction and not _is_curved(pts[mask & flat], n, d, eps, cfg.curved_fraction):
-        return [region[mask]]
+    if mask.mean() >= cfg.region_fraction:
+        if not _is_curved(pts[mask & flat], n, d, eps, cfg.curved_fraction):
+            return [region[mask]]
+        sheets = _two_flat_sheets(ctx, region[mask], eps)
+        if sheets:
+            return sheets
     segments: list[np.ndarray] = []
     free = np.ones(len(region), dtype=bool)
     failures = 0
@@ -127,11 +149,17 @@ def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
         members = _largest_piece(region[members], ctx.idx, len(ctx.points))
         local = np.searchsorted(region, members)
         free[local] = False
-        if len(members) < ctx.min_support or _is_curved(ctx.points[members[ctx.flat[members]]], n, d, eps, cfg.curved_fraction):
+        if len(members) < ctx.min_support:
             failures += 1
             continue
+        found = [members]
+        if _is_curved(ctx.points[members[ctx.flat[members]]], n, d, eps, cfg.curved_fraction):
+            found = _two_flat_sheets(ctx, members, eps)
+            if not found:
+                failures += 1
+                continue
         failures = 0
-        segments.append(members)
+        segments.extend(found)
     return segments
 
 
