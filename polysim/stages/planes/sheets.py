@@ -21,6 +21,13 @@ from polysim.stages.planes.fitting import _components
 #: of the point noise.
 SMOOTH = 24
 
+#: ... and two planes fitted to the two clusters' positions must lower the squared distances by
+#: this many σ² per point below one plane's (a step of δ between halves lowers them by about δ²/4).
+SHEET_GAIN = 0.25
+
+#: ... and the mean normals of the two clusters must be within this angle (degrees).
+SHEET_ANGLE = 1.0
+
 #: Two clusters of averaged offsets further apart than this many noise σ are two faces (their
 #: single-face spread is about 2/√SMOOTH ≈ 0.4 σ).
 SHEET_GAP = 1.0
@@ -42,6 +49,12 @@ def truncated_sigma(abs_residuals: np.ndarray, cut: float, cap: float) -> float:
         g = (2 * ndtr(q * x) - 1) - 0.5 * (2 * ndtr(x) - 1)
         lo, hi = (x, hi) if g < 0 else (lo, x)
     return min(cut / (0.5 * (lo + hi)), cap)
+
+
+def _sse(points: np.ndarray) -> float:
+    """Sum of squared distances of ``points`` to their least-squares plane."""
+    q = points - points.mean(axis=0)
+    return float(np.linalg.eigvalsh(q.T @ q)[0])
 
 
 def _smoothed(points: np.ndarray, normal: np.ndarray, d: float) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +108,14 @@ def two_sheets(points: np.ndarray, normals: np.ndarray, ref: np.ndarray, sigma: 
     upper = _otsu(s, min_size)
     if upper is None or r[upper].mean() - r[~upper].mean() <= SHEET_GAP * sigma:
         return None
-    return upper
+    # the two sides of a bend face different ways; two parallel faces do not
+    if _mean_direction(normals[upper], normal) @ _mean_direction(normals[~upper], normal) < np.cos(
+            np.radians(SHEET_ANGLE)):
+        return None
+    # normals that all lean (estimated ones on a small face) make one face look like a ramp of
+    # offsets: two faces must also fit their positions clearly better than one tilted plane does
+    gain = _sse(points) - _sse(points[upper]) - _sse(points[~upper])
+    return upper if gain > SHEET_GAIN * sigma**2 * len(points) else None
 
 
 def split_blended(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eqs: np.ndarray, sigma: float,
