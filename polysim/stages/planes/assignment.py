@@ -113,8 +113,10 @@ def _sheets(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float,
     (``polysim.stages.planes.sheets``), then points reassigned and planes refitted."""
     # the noise ε stands for, floor included: faces of a clean scan are flat only to within that
     sigma = eps / ctx.config.noise_multiple
-    labels, eqs = split_blended(ctx.points, ctx.outward, labels, eqs, sigma, ctx.min_support)
-    group = merge_sheets(ctx.points, ctx.outward, labels, eqs, eps, sigma, ctx.config.merge_angle, ctx.min_support)
+    bend = ctx.config.curved_fraction * eps
+    labels, eqs = split_blended(ctx.points, ctx.outward, labels, eqs, sigma, ctx.min_support, bend)
+    group = merge_sheets(ctx.points, ctx.outward, labels, eqs, eps, sigma, ctx.config.merge_angle, ctx.min_support,
+                         bend)
     labels = np.where(labels >= 0, group[np.maximum(labels, 0)], -1)
     eqs = eqs[np.unique(group, return_index=True)[1]]
     eqs = _refit(ctx.points, labels, eqs, _interior(labels, ctx.idx, ctx.same), ctx.outward, noise, ctx.side)

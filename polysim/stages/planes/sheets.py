@@ -15,22 +15,23 @@ from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
 from polysim.geometry.frames import plane_basis
-from polysim.stages.planes.fitting import _components
+from polysim.stages.planes.fitting import _components, _is_curved
 
 #: Neighbours along the plane whose offsets are averaged (count): the averaged noise is 1/√SMOOTH
 #: of the point noise.
 SMOOTH = 24
 
-#: ... and two planes fitted to the two clusters' positions must lower the squared distances by
-#: this many σ² per point below one plane's (a step of δ between halves lowers them by about δ²/4).
-SHEET_GAIN = 0.25
+#: ... and the two clusters' own offsets must leave less than this multiple of the squared residual
+#: that one linear ramp of offsets over the plane leaves (a leaning face is such a ramp; a step
+#: between faces is not, save where a strip as narrow as the smoothing blurs it).
+SHEET_RAMP = 2.0
 
 #: ... and the mean normals of the two clusters must be within this angle (degrees).
 SHEET_ANGLE = 1.0
 
 #: Two clusters of averaged offsets further apart than this many noise σ are two faces (their
 #: single-face spread is about 2/√SMOOTH ≈ 0.4 σ).
-SHEET_GAP = 1.0
+SHEET_GAP = 1.5
 
 
 def truncated_sigma(abs_residuals: np.ndarray, cut: float, cap: float) -> float:
@@ -49,12 +50,6 @@ def truncated_sigma(abs_residuals: np.ndarray, cut: float, cap: float) -> float:
         g = (2 * ndtr(q * x) - 1) - 0.5 * (2 * ndtr(x) - 1)
         lo, hi = (x, hi) if g < 0 else (lo, x)
     return min(cut / (0.5 * (lo + hi)), cap)
-
-
-def _sse(points: np.ndarray) -> float:
-    """Sum of squared distances of ``points`` to their least-squares plane."""
-    q = points - points.mean(axis=0)
-    return float(np.linalg.eigvalsh(q.T @ q)[0])
 
 
 def _smoothed(points: np.ndarray, normal: np.ndarray, d: float) -> tuple[np.ndarray, np.ndarray]:
@@ -94,12 +89,13 @@ def _mean_direction(normals: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return total / size if size > 0 else ref
 
 
-def two_sheets(points: np.ndarray, normals: np.ndarray, ref: np.ndarray, sigma: float,
-               min_size: int) -> np.ndarray | None:
+def two_sheets(points: np.ndarray, normals: np.ndarray, ref: np.ndarray, sigma: float, min_size: int,
+               bend: float) -> np.ndarray | None:
     """Mask of the points of the second of two parallel faces among ``points``, or None when they
     are one face: the split of their smoothed offsets along the mean of their outward ``normals``
     (about ``ref``) whose two sides' mean offsets differ by more than ``SHEET_GAP`` σ, each side at
-    least ``min_size``. The direction comes from the normals because a plane fitted to the
+    least ``min_size``, neither side bent (a quadratic height field explaining an RMS above
+    ``bend``: the middle and the ends of one bent face also split their offsets). The direction comes from the normals because a plane fitted to the
     positions of two faces tilts to hide the step between them."""
     if len(points) < 2 * min_size:
         return None
@@ -113,13 +109,21 @@ def two_sheets(points: np.ndarray, normals: np.ndarray, ref: np.ndarray, sigma: 
             np.radians(SHEET_ANGLE)):
         return None
     # normals that all lean (estimated ones on a small face) make one face look like a ramp of
-    # offsets: two faces must also fit their positions clearly better than one tilted plane does
-    gain = _sse(points) - _sse(points[upper]) - _sse(points[~upper])
-    return upper if gain > SHEET_GAIN * sigma**2 * len(points) else None
+    # offsets: two constant offsets must explain the smoothed ones better than one ramp does
+    uv = points @ plane_basis(normal).T
+    design = np.c_[np.ones(len(s)), uv]
+    ramp = float(np.mean((s - design @ np.linalg.lstsq(design, s, rcond=None)[0]) ** 2))
+    step = float(np.var(s[upper]) * upper.sum() + np.var(s[~upper]) * (~upper).sum()) / len(s)
+    if step >= SHEET_RAMP * ramp:
+        return None
+    for part in (upper, ~upper):
+        if _is_curved(points[part], normal, float(np.mean(points[part] @ normal)), bend, 1.0):
+            return None
+    return upper
 
 
 def split_blended(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eqs: np.ndarray, sigma: float,
-                  min_size: int) -> tuple[np.ndarray, np.ndarray]:
+                  min_size: int, bend: float) -> tuple[np.ndarray, np.ndarray]:
     """Every plane whose support holds two parallel faces (``two_sheets``) split in two, each part
     keeping the plane's normal (a narrow face's positions fix no tilt) at its own mean offset; the
     new planes are appended (labels and rows)."""
@@ -127,7 +131,7 @@ def split_blended(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, e
     rows = list(eqs)
     for p in range(len(eqs)):  # loop over planes (few)
         members = np.flatnonzero(labels == p)
-        upper = two_sheets(points[members], normals[members], eqs[p, :3], sigma, min_size)
+        upper = two_sheets(points[members], normals[members], eqs[p, :3], sigma, min_size, bend)
         if upper is None:
             continue
         n = eqs[p, :3]
@@ -138,21 +142,28 @@ def split_blended(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, e
 
 
 def merge_sheets(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eqs: np.ndarray, eps: float, sigma: float,
-                 angle: float, min_size: int) -> np.ndarray:
+                 angle: float, min_size: int, bend: float) -> np.ndarray:
     """Group index per plane after joining parallel planes facing the same way (outward normals
     within ``angle`` degrees, signs compared even when the cloud's are not trusted, so the two
-    sides of a thin plate never join; each plane within ``eps`` of the other's centroid) whose
-    pooled points are one face by ``two_sheets``: the two sides of one noisy face, which a
-    distance test alone keeps apart."""
+    sides of a thin plate never join) whose centroids lie within ``eps`` along their points' mean
+    normal and whose pooled points are one face by ``two_sheets``: the two sides of one noisy face
+    and far-apart pieces of one face (two legs' coplanar sides), which fitted planes, tilted by
+    their narrow supports, keep apart."""
     k = len(eqs)
-    count = np.bincount(labels[labels >= 0], minlength=k)
-    centroid = np.stack([np.bincount(labels[labels >= 0], points[labels >= 0, a], minlength=k) for a in range(3)],
-                        axis=1) / np.maximum(count, 1)[:, None]
-    near = np.abs(centroid @ eqs[:, :3].T - eqs[:, 3][None, :])  # [i, j]: centroid of i to plane j
+    use = labels >= 0
+    count = np.bincount(labels[use], minlength=k).astype(float)
+    centroid = np.stack([np.bincount(labels[use], points[use, a], minlength=k) for a in range(3)], axis=1)
+    flipped = normals[use] * np.where(np.einsum("ij,ij->i", normals[use], eqs[labels[use], :3]) < 0, -1.0, 1.0)[:, None]
+    nsum = np.stack([np.bincount(labels[use], flipped[:, a], minlength=k) for a in range(3)], axis=1)
+    centroid /= np.maximum(count, 1)[:, None]
     same = eqs[:, :3] @ eqs[:, :3].T >= np.cos(np.radians(angle))
-    i, j = np.nonzero(np.triu(same & (near <= eps) & (near.T <= eps), 1) & (count[:, None] > 0) & (count > 0))
+    i, j = np.nonzero(np.triu(same, 1) & (count[:, None] > 0) & (count > 0))
+    n = nsum[i] + nsum[j]
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    near = np.abs(np.einsum("pa,pa->p", n, centroid[i] - centroid[j])) <= eps
+    i, j = i[near], j[near]
     ok = np.zeros(len(i), dtype=bool)
     for e, (a, b) in enumerate(zip(i, j)):  # loop over candidate pairs (few)
         pooled = (labels == a) | (labels == b)
-        ok[e] = two_sheets(points[pooled], normals[pooled], eqs[a, :3], sigma, min_size) is None
+        ok[e] = two_sheets(points[pooled], normals[pooled], eqs[a, :3], sigma, min_size, bend) is None
     return _components(k, i[ok], j[ok])
