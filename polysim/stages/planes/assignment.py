@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 import dataclasses
 
-from polysim.stages.planes.fitting import (_compact, _components, _Gate, _interior, _noise, _Noise, occupied_cells, _refit,
-                                           residuals)
+import numpy as np
+
+from polysim.stages.planes.fitting import (_compact, _components, _Gate, _interior, _noise, _Noise, occupied_cells,
+                                           _refit, residuals)
 from polysim.stages.planes.segments import _Context
 from polysim.stages.planes.sheets import merge_sheets, split_blended, truncated_sigma
 

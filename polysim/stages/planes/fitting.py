@@ -40,8 +40,8 @@ def local_pca(points: np.ndarray, idx: np.ndarray,
 
 def _is_curved(pts: np.ndarray, n: np.ndarray, d: float, eps: float, frac: float) -> bool:
     """True when a quadratic height field over the plane explains clearly more than the plane:
-    the mark of a strip cut out of a curved surface rather than a flat face. Called on flat points
-    only, since crease points within ε of the plane would look like a bend."""
+    the mark of a strip cut out of a curved surface rather than a flat face. Region growing calls
+    it on flat points only, since crease points within ε of the plane would look like a bend."""
     if len(pts) < 12:
         return False
     uv = (pts - pts.mean(axis=0)) @ plane_basis(n).T

@@ -8,12 +8,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from polysim.util.deadline import Deadline, expired
-from polysim.geometry.frames import plane_basis
 from polysim.io.normals import knn, unit_vectors
 from polysim.stages.planes.config import PlaneConfig
+from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, _is_curved,
+                                           local_pca, _moments, _Noise, _noise, _normal_sums, _orient, _refit)
 from polysim.stages.planes.sheets import two_sheets
-from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, _is_curved, local_pca,
-                                           _moments, _Noise, _noise, _normal_sums, _orient, _refit)
 
 
 @dataclass(frozen=True)

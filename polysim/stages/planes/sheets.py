@@ -21,17 +21,17 @@ from polysim.stages.planes.fitting import _components, _is_curved
 #: of the point noise.
 SMOOTH = 24
 
-#: ... and the two clusters' own offsets must leave less than this multiple of the squared residual
+#: Two clusters of averaged offsets further apart than this many noise σ are two faces (their
+#: single-face spread is about 2/√SMOOTH ≈ 0.4 σ) ...
+SHEET_GAP = 1.5
+
+#: ... when the mean normals of the two clusters are within this angle (degrees) ...
+SHEET_ANGLE = 1.0
+
+#: ... and the two clusters' own offsets leave less than this multiple of the squared residual
 #: that one linear ramp of offsets over the plane leaves (a leaning face is such a ramp; a step
 #: between faces is not, save where a strip as narrow as the smoothing blurs it).
 SHEET_RAMP = 2.0
-
-#: ... and the mean normals of the two clusters must be within this angle (degrees).
-SHEET_ANGLE = 1.0
-
-#: Two clusters of averaged offsets further apart than this many noise σ are two faces (their
-#: single-face spread is about 2/√SMOOTH ≈ 0.4 σ).
-SHEET_GAP = 1.5
 
 
 def truncated_sigma(abs_residuals: np.ndarray, cut: float, cap: float) -> float:
@@ -94,9 +94,10 @@ def two_sheets(points: np.ndarray, normals: np.ndarray, ref: np.ndarray, sigma: 
     """Mask of the points of the second of two parallel faces among ``points``, or None when they
     are one face: the split of their smoothed offsets along the mean of their outward ``normals``
     (about ``ref``) whose two sides' mean offsets differ by more than ``SHEET_GAP`` σ, each side at
-    least ``min_size``, neither side bent (a quadratic height field explaining an RMS above
-    ``bend``: the middle and the ends of one bent face also split their offsets). The direction comes from the normals because a plane fitted to the
-    positions of two faces tilts to hide the step between them."""
+    least ``min_size``, their mean normals parallel, their offsets two steps rather than one ramp,
+    and neither side bent (a quadratic height field explaining an RMS above ``bend``: the middle
+    and the ends of one bent face also split their offsets). The direction comes from the normals
+    because a plane fitted to the positions of two faces tilts to hide the step between them."""
     if len(points) < 2 * min_size:
         return None
     normal = _mean_direction(normals, ref)
