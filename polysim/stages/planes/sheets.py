@@ -146,23 +146,17 @@ def merge_sheets(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, eq
                  angle: float, min_size: int, bend: float) -> np.ndarray:
     """Group index per plane after joining parallel planes facing the same way (outward normals
     within ``angle`` degrees, signs compared even when the cloud's are not trusted, so the two
-    sides of a thin plate never join) whose centroids lie within ``eps`` along their points' mean
-    normal and whose pooled points are one face by ``two_sheets``: the two sides of one noisy face
-    and far-apart pieces of one face (two legs' coplanar sides), which fitted planes, tilted by
-    their narrow supports, keep apart."""
+    sides of a thin plate never join; each plane within ``eps`` of the other's centroid) whose
+    pooled points are one face by ``two_sheets``: the two sides of one noisy face, which a
+    distance test alone keeps apart."""
     k = len(eqs)
     use = labels >= 0
-    count = np.bincount(labels[use], minlength=k).astype(float)
-    centroid = np.stack([np.bincount(labels[use], points[use, a], minlength=k) for a in range(3)], axis=1)
-    flipped = normals[use] * np.where(np.einsum("ij,ij->i", normals[use], eqs[labels[use], :3]) < 0, -1.0, 1.0)[:, None]
-    nsum = np.stack([np.bincount(labels[use], flipped[:, a], minlength=k) for a in range(3)], axis=1)
-    centroid /= np.maximum(count, 1)[:, None]
+    count = np.bincount(labels[use], minlength=k)
+    centroid = np.stack([np.bincount(labels[use], points[use, a], minlength=k) for a in range(3)],
+                        axis=1) / np.maximum(count, 1)[:, None]
+    near = np.abs(centroid @ eqs[:, :3].T - eqs[:, 3][None, :])  # [i, j]: centroid of i to plane j
     same = eqs[:, :3] @ eqs[:, :3].T >= np.cos(np.radians(angle))
-    i, j = np.nonzero(np.triu(same, 1) & (count[:, None] > 0) & (count > 0))
-    n = nsum[i] + nsum[j]
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-    near = np.abs(np.einsum("pa,pa->p", n, centroid[i] - centroid[j])) <= eps
-    i, j = i[near], j[near]
+    i, j = np.nonzero(np.triu(same & (near <= eps) & (near.T <= eps), 1) & (count[:, None] > 0) & (count > 0))
     ok = np.zeros(len(i), dtype=bool)
     for e, (a, b) in enumerate(zip(i, j)):  # loop over candidate pairs (few)
         pooled = (labels == a) | (labels == b)
