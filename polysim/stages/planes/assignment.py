@@ -88,13 +88,9 @@ def _redundant(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float, f
     spurious plane fitted across a corner of real faces, not a face of its own.
 
     Planes are judged from the smallest support up, and only the planes still kept can cover: of
-    two planes that cover each other (two fits of one face), the bigger one stays. Parallel planes
-    facing the same way do not cover each other: ``merge_sheets`` has already joined those that
-    are one face, the rest are faces closer than the noise."""
+    two planes that cover each other (two fits of one face), the bigger one stays."""
     cand = labels[ctx.idx]
-    parallel = eqs[:, :3] @ eqs[:, :3].T >= np.cos(np.radians(ctx.config.merge_angle))
-    cand = np.where((cand == labels[:, None]) | (cand < 0) | (labels[:, None] < 0)
-                    | parallel[np.maximum(labels, 0)[:, None], np.maximum(cand, 0)], -1, cand)
+    cand = np.where(cand == labels[:, None], -1, cand)
     other = _pick(_distances(ctx.points, eqs, ctx.outward, ctx.side), cand, eps)
     k = len(eqs)
     own = labels >= 0
