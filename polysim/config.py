@@ -19,6 +19,7 @@ from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES
 from polysim.stages.clustering import ClusterConfig
 from polysim.stages.filter import FilterConfig
 from polysim.stages.mesh_decompose import DecomposeConfig
+from polysim.stages.open_scan import OpenScanConfig
 from polysim.stages.planes import PlaneConfig
 from polysim.stages.structure import StructureConfig
 from polysim.stages.volume import VolumeConfig
@@ -31,7 +32,7 @@ SCOPES = ("object", "cluster", "auto")
 SECTIONS: dict[str, type] = {
     "planes": PlaneConfig, "structure": StructureConfig, "clustering": ClusterConfig, "volume": VolumeConfig,
     "evolve": EvolveConfig, "exact": ExactConfig, "filter": FilterConfig, "downsample": DownsampleConfig,
-    "normals": NormalConfig, "mesh": DecomposeConfig,
+    "normals": NormalConfig, "mesh": DecomposeConfig, "open_scan": OpenScanConfig,
 }
 
 
@@ -68,6 +69,8 @@ class Config:
         mesh: how mesh files are decomposed as solids (``polysim.stages.mesh_decompose``:
             tolerance and hull budgets); a cloud's solid is decomposed with the same settings where
             its fitted planes' parts miss it by more than the tolerance (``polysim.stages.cloud_solid``).
+        open_scan: how a ground sheet and the sides an open scan misses are found and closed by
+            assumption (``polysim.stages.open_scan``).
     """
 
     planes: PlaneConfig = field(default_factory=PlaneConfig)
@@ -86,6 +89,7 @@ class Config:
     downsample: DownsampleConfig = field(default_factory=DownsampleConfig)
     normals: NormalConfig = field(default_factory=NormalConfig)
     mesh: DecomposeConfig = field(default_factory=DecomposeConfig)
+    open_scan: OpenScanConfig = field(default_factory=OpenScanConfig)
 
     def __post_init__(self) -> None:
         if self.max_points is not None and not (isinstance(self.max_points, int) and self.max_points >= 1000):
