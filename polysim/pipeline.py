@@ -341,7 +341,7 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     except PolysimError:  # the cloud encloses nothing (a sheet): the planes' parts stand
         return None, None, info
     info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
-    if before <= CURVED_MISFIT or deadline.expired():  # the decomposition cannot stop early: not past the limit
+    if before <= CURVED_MISFIT or deadline.expired():  # not started past the limit
         return None, None, info
     # fitted on the mesh path's grid, finer than the volume stage's: the parts answer to it within the tolerance
     fine = dataclasses.replace(config.volume, spacing=min(config.volume.spacing, 1.0 / SolidConfig().resolution))
@@ -352,7 +352,7 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
     if before <= CURVED_MISFIT:  # the finer solid is the judge: within it, the planes' parts stand
         return None, None, info
-    hulls = decompose(solid, config.mesh).hulls
+    hulls = decompose(solid, config.mesh, deadline).hulls
     fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
     info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0
     if after >= before:
@@ -372,8 +372,11 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
         solid = load_mesh_solid(path)
     if solid.info["planar"] and solid.info["watertight"]:
         return None
+    deadline = Deadline(config.time_limit)  # as for a cloud: the budget runs from the loaded input on
     with progress.stage("decompose"):
-        result = decompose(solid, settings)
+        search = portion(deadline, SEARCH_SHARE)
+        result = decompose(solid, settings, search)
+        deadline.absorb(search)
     if not result.hulls:
         raise PolysimError(f"{path}: no convex part fits the mesh")
     parts = [(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(result.hulls)]
@@ -393,7 +396,8 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
     return dict(
         parts=parts, planes=planes, clusters=clusters, structured=None, timings=dict(progress.timings),
         cloud=cloud, name=solid.name, units="input", diagonal=float(solid.diagonal),
-        info={"time_limit_reached": False, "downsample": {"downsampled": False}, "mesh": {**scalars, **result.info}},
+        info={"time_limit_reached": deadline.hit, "downsample": {"downsampled": False},
+              "mesh": {**scalars, **result.info}},
         volume=target, fidelity=fidelity,
     )
 

@@ -236,3 +236,27 @@ def test_pipeline_leaves_the_search_a_share_and_judges_a_subsample_past_the_limi
     assert seen["judged"] == 5000 and result.fidelity.points == 5000 and result.fidelity.distances is None
     again = pipeline.reconstruct(cloud, Config(time_limit=50.0), seed=0)
     assert again.fidelity.to_dict() == result.fidelity.to_dict()
+
+
+def test_mesh_decomposition_stops_splitting_at_the_deadline(tmp_path, monkeypatch):
+    """A mesh run honours the time limit too: once it is spent no piece is split or merged, the
+    pieces so far are the parts, and the run says the limit was reached."""
+    import trimesh
+
+    from polysim.io.mesh_solid import load_mesh_solid
+    from polysim.stages.mesh_decompose import decompose
+
+    path = tmp_path / "torus.obj"
+    trimesh.creation.torus(1.0, 0.3, major_sections=24, minor_sections=12).export(path)
+    solid = load_mesh_solid(path)
+    free = decompose(solid)
+    clock = Ticks()
+    cut = decompose(solid, deadline=Deadline(3.0, clock))  # creation plus two readings
+    assert len(free.hulls) > 4 and "time_limit" not in free.info["bound"]
+    assert len(cut.hulls) < len(free.hulls) and cut.info["bound"][0] == "time_limit"
+    stamps = [0.0]
+    monkeypatch.setattr(pipeline, "Deadline", functools.partial(Deadline, clock=lambda: stamps[0]))
+    monkeypatch.setattr(pipeline, "decompose", lambda s, c, d: (stamps.__setitem__(0, 1e3), decompose(s, c, d))[1])
+    result = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
+    assert result.info["time_limit_reached"] and result.info["mesh"]["bound"][0] == "time_limit"
+    assert len(result.polytopes) < len(free.hulls)

@@ -24,6 +24,7 @@ from scipy.spatial import ConvexHull, QhullError
 from polysim.errors import PolysimError
 from polysim.geometry.polytope import merge_planes
 from polysim.io.mesh_solid import MeshSolid
+from polysim.util.deadline import Deadline, expired
 
 #: Surface points this close to a cut plane (fraction of the diagonal) go to their solid's side.
 ON_PLANE = 1e-6
@@ -203,8 +204,8 @@ def _sections(centres: np.ndarray, signed: np.ndarray, normal: np.ndarray, half:
 
 
 class _Decomposer:
-    def __init__(self, solid: MeshSolid, config: DecomposeConfig):
-        self.solid, self.config = solid, config
+    def __init__(self, solid: MeshSolid, config: DecomposeConfig, deadline: Deadline | None = None):
+        self.solid, self.config, self.deadline = solid, config, deadline
         self.tol = config.tolerance * solid.diagonal
         self.planar = bool(solid.info.get("planar"))
         shape = np.array(solid.inside.shape)
@@ -391,6 +392,9 @@ class _Decomposer:
             if max_parts is not None and len(heap) + len(done) >= max_parts:
                 bound = "max_parts"
                 break
+            if expired(self.deadline):  # the worst piece is split first, so the pieces so far are the best cut
+                bound = "time_limit"
+                break
             heapq.heappop(heap)
             pair = self.split(piece) if len(piece.cells) >= 16 or (self.planar and len(piece.surface) >= 16) else None
             if pair is None:
@@ -403,7 +407,7 @@ class _Decomposer:
                 heapq.heappush(heap, (-self.badness(child.hull), counter, child))
                 counter += 1
         pieces = done + [p for _, _, p in sorted(heap, key=lambda t: t[1])]
-        if self.config.merge:
+        if self.config.merge and not expired(self.deadline):
             pieces = self.merge(pieces)
         hulls = sorted((p.hull for p in pieces), key=lambda h: -h.volume)
         error = max(h.error for h in hulls) / self.solid.diagonal
@@ -459,7 +463,7 @@ class _Decomposer:
             for j in keys[x + 1:]:
                 consider(i, j)
         next_key = len(pieces)
-        while joints:
+        while joints and not expired(self.deadline):
             (i, j), joint = min(joints.items(), key=lambda kv: (self.badness(kv[1].hull), kv[0]))
             joints = {k: v for k, v in joints.items() if not set(k) & {i, j}}
             joint.hull = self.hull_of(joint)
@@ -490,6 +494,8 @@ def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
     return 1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull))
 
 
-def decompose(solid: MeshSolid, config: DecomposeConfig | None = None) -> Decomposition:
-    """Convex parts of ``solid`` within ``config.tolerance`` and its budgets (see the module)."""
-    return _Decomposer(solid, DecomposeConfig() if config is None else config).run()
+def decompose(solid: MeshSolid, config: DecomposeConfig | None = None,
+              deadline: Deadline | None = None) -> Decomposition:
+    """Convex parts of ``solid`` within ``config.tolerance`` and its budgets (see the module); once
+    ``deadline`` is spent no piece is split or merged any more ("time_limit" in ``info["bound"]``)."""
+    return _Decomposer(solid, DecomposeConfig() if config is None else config, deadline).run()
