@@ -19,7 +19,7 @@ import numpy as np
 import trimesh
 
 from polysim import io
-from polysim.checks.fidelity import Fidelity, measure
+from polysim.checks.fidelity import Fidelity, distance_to_union, measure
 from polysim.config import Config
 from polysim.errors import PolysimError, require_number
 from polysim.geometry.box import close_open_sides
@@ -336,6 +336,10 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     if deadline.hit:
         return None, None, info
     tolerance = float(config.mesh.tolerance) * float(diagonal)
+    if parts:  # every point the planes' parts explain within the tolerance: nothing curved is left over
+        info["points_p95"] = near = float(np.percentile(distance_to_union([p.mesh() for p in parts], cloud.points), 95))
+        if near <= tolerance:
+            return None, None, info
     try:
         solid = cloud_solid(cloud, planes, config.volume, diagonal, deadline)
     except PolysimError:  # the cloud encloses nothing (a sheet): the planes' parts stand

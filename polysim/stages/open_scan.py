@@ -128,12 +128,14 @@ def closed_scan(count: int) -> OpenScan:
     return OpenScan(np.zeros(count, dtype=bool), None, np.zeros((0, 3)), np.zeros((0, 3)))
 
 
-def _single_sheet(points: np.ndarray, lines: np.ndarray, rows: np.ndarray, spacings: float, gap: float) -> np.ndarray:
+def _single_sheet(points: np.ndarray, lines: np.ndarray, rows: np.ndarray, spacings: float, gap: float,
+                  normals: np.ndarray | None = None) -> np.ndarray:
     """(len(rows),) bool: no other point in the vertical column around each point of ``rows`` lies
     farther than ``gap`` from its tangent plane (the column crosses one sheet only). The column's
     radius is ``spacings`` times the point's own spacing (its 4th neighbour's distance / 2), but no
     less than the 90th percentile of those: a face scanned ten times denser than the rest must still
-    see the sparse sheet across from it."""
+    see the sparse sheet across from it. With oriented ``normals``, a point behind the tangent plane
+    that faces the other way is a second sheet at any distance (a plate thinner than ``gap``)."""
     local = 0.5 * cKDTree(points).query(points[rows], k=min(5, len(points)))[0][:, -1]
     local = np.maximum(local, np.percentile(local, 90))  # the other sheet may be scanned sparser
     tree = cKDTree(points[:, :2])
@@ -144,8 +146,14 @@ def _single_sheet(points: np.ndarray, lines: np.ndarray, rows: np.ndarray, spaci
         dist, idx = tree.query(points[r, :2], k=k)
         found = dist.reshape(len(r), -1) <= spacings * local[start:start + 8192, None]
         idx = idx.reshape(len(r), -1)
-        off = np.abs(np.einsum("ij,ikj->ik", lines[r], points[idx] - points[r][:, None, :]))
-        single[start:start + 8192] = ~np.any(found & (off > gap), axis=1)
+        if normals is None:
+            off = np.abs(np.einsum("ij,ikj->ik", lines[r], points[idx] - points[r][:, None, :]))
+            single[start:start + 8192] = ~np.any(found & (off > gap), axis=1)
+            continue
+        signed = np.einsum("ij,ikj->ik", normals[r], points[idx] - points[r][:, None, :])
+        facing = np.einsum("ij,ikj->ik", normals[r], normals[idx])
+        other = (np.abs(signed) > gap) | ((signed < 0.0) & (facing < -0.5))
+        single[start:start + 8192] = ~np.any(found & other, axis=1)
     return single
 
 
@@ -179,7 +187,8 @@ def find_open_sides(cloud: PointCloud, config: OpenScanConfig = OpenScanConfig()
     if not len(rows):
         return closed_scan(n)
     single = np.zeros(n, dtype=bool)
-    single[rows] = _single_sheet(pts, lines, rows, config.column_spacings, gap)
+    oriented = None if cloud.normals is None else lines  # signs are trusted only to find a second sheet
+    single[rows] = _single_sheet(pts, lines, rows, config.column_spacings, gap, oriented)
     low = pts[:, 2] <= lo[2] + config.ground_band * height
     ground = single & low
     if ground.sum() < config.min_ground * n or (~ground).sum() < 50 or not _apron(pts, ground, spacing, config):
