@@ -180,10 +180,12 @@ def sampled_case(name: str, normals: bool) -> Case:
 
 
 def select(cases: list[Case], patterns: list[str] | None) -> list[Case]:
-    """Cases whose id contains any of ``patterns`` (all when None), or whose group is one of them."""
+    """Cases whose id contains any of ``patterns`` (all when None), whose group is one of them, or
+    whose id is one given as ``=id``."""
     if not patterns:
         return cases
-    return [c for c in cases if any(p == c.group or p in c.id for p in patterns)]
+    return [c for c in cases if f"={c.id}" in patterns
+            or any(p == c.group or p in c.id for p in patterns if not p.startswith("="))]
 
 
 # ---------------------------------------------------------------------- building

@@ -156,3 +156,12 @@ def test_planes_section_fits_time_against_plane_count():
     assert "| polysim-ea | search | 3 | 10-40 | 2.00 | 16.0 |" in text
     assert "| polysim-ea | outside the search | 3 | 10-40 | 0.00 | 1.0 |" in text
     assert planes_section([]) == []
+
+
+def test_select_takes_exact_ids():
+    """``=id`` picks that case alone; a plain pattern also matches the noise replicas that contain it."""
+    from benchmarks.cases import all_cases, select
+
+    cases = all_cases()
+    assert [c.id for c in select(cases, ["=box/n0.003/o0.01/30k"])] == ["box/n0.003/o0.01/30k"]
+    assert len(select(cases, ["box/n0.003/o0.01/30k"])) > 1
