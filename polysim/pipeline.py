@@ -324,6 +324,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
 #: The plane pipeline's parts stand while they miss or overshoot less than this fraction of the
 #: cloud's solid by more than the tolerance (``polysim.stages.cloud_solid.misfit``).
 CURVED_MISFIT = 0.05
+#: ... and the parts fitted to that solid replace them only when 95% of the points lie within this
+#: many tolerances of them (and nearer than to the planes' parts).
+CURVED_POINTS = 1.0
 
 
 def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: Config, diagonal: float,
@@ -360,6 +363,11 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
     info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0
     if after >= before:
+        return None, None, info
+    # the solid is only the cloud's guess: the parts fitted to it must also explain the points
+    info["points_p95_solid"] = near = (float(np.percentile(distance_to_union([p.mesh() for p in fitted], cloud.points), 95))
+                                       if fitted else np.inf)
+    if near > min(CURVED_POINTS * tolerance, info.get("points_p95", np.inf)):
         return None, None, info
     info["used"] = True
     return fitted, solid_target(solid.inside, solid.origin, solid.spacing), info

@@ -65,7 +65,7 @@ def test_hull_budgets_are_never_exceeded(vertices, parts, shape):
     for hull in result.hulls:
         assert len(hull.vertices) <= vertices
         assert len(hull.faces) <= MAX_HULL_FACES
-        assert len(hull.planes) <= 64  # polygon faces, the default max_hull_faces
+        assert len(hull.planes) <= 255  # polygon faces, the default max_hull_faces
         assert np.all(hull.vertices @ hull.planes[:, :3].T - hull.planes[:, 3] <= 1e-9 * solid.diagonal)
     if parts == 1 and shape == "torus":  # one part cannot follow a torus: the budget bound, and says so
         assert "max_parts" in result.info["bound"]

@@ -392,6 +392,11 @@ def _tournament(scores: np.ndarray, size: int, rng: np.random.Generator) -> int:
 
 
 # ---------------------------------------------------------------------- the solver
+#: Non-empty individuals the initial population holds before a spent time limit stops it: the
+#: best of a few random guesses, not the first one.
+MIN_POPULATION_AT_LIMIT = 8
+
+
 def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(),
                    rng: np.random.Generator | None = None, progress=None,
                    deadline: Deadline | None = None) -> list[PolytopeCandidate]:
@@ -404,7 +409,8 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
         progress: a ``Progress`` (a bar over generations) or None.
         deadline: a wall-clock budget; once it is spent the generations (and the polish) stop and
             the best individual so far is returned (``deadline.hit`` then says so). The initial
-            population stops growing at the limit once it holds a non-empty individual.
+            population stops growing at the limit once it holds ``MIN_POPULATION_AT_LIMIT``
+            non-empty individuals.
 
     Returns:
         The polytopes of the best individual (empty ones never occur), each with its F_p as score.
@@ -421,9 +427,10 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
                 progress.bar(1, 1, label)
             return _candidates(fit, (full,))
     population: list[Individual] = []
-    for _ in range(config.population):  # past the limit, stop at the first non-empty individual
+    for _ in range(config.population):  # past the limit, stop once a few non-empty individuals exist
         population.append(ops.random_individual())
-        if population[-1] and deadline is not None and deadline.expired():
+        if (deadline is not None and sum(map(bool, population)) >= MIN_POPULATION_AT_LIMIT
+                and deadline.expired()):
             break
     population = [ind for ind in population if ind] or [((full,) if fit.valid(full) else ())]
     best: Individual = max(population, key=fit)

@@ -43,7 +43,8 @@ class DecomposeConfig:
             lie outside its part (fraction of the bounding-box diagonal); smaller gives more parts.
         max_hull_vertices: vertices per part at most (count); 64 is PhysX's GPU limit.
         max_hull_faces: polygon faces (coplanar triangles merged) per part at most (count, at
-            most 255); 64 matches the quick physics check's budget.
+            most 255, PhysX's limit; 64 vertices make at most 124 triangles, so it binds only
+            when set lower).
         max_parts: parts at most (count), None for no limit.
         axis_cuts: axis-aligned cut positions tried per axis at each split (count).
         plane_cuts: the mesh's own planes tried at each split, largest first (count).
@@ -58,7 +59,7 @@ class DecomposeConfig:
 
     tolerance: float = 0.02
     max_hull_vertices: int = 64
-    max_hull_faces: int = 64
+    max_hull_faces: int = MAX_HULL_FACES
     max_parts: int | None = None
     axis_cuts: int = 7
     plane_cuts: int = 12
