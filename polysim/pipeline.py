@@ -41,7 +41,7 @@ from polysim.stages.open_scan import closed_cloud, enclosed, extract_closed_plan
 from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
 from polysim.geometry.frames import planes_from_unit_frame, unit_frame
-from polysim.util.deadline import Deadline, portion
+from polysim.util.deadline import Deadline
 from polysim.stages.volume import TargetVolume, solid_target
 from polysim.util.progress import Progress
 
@@ -259,10 +259,9 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             problems = [dataclasses.replace(p, volume=enclosed(p.volume, sealed.points, scan)) for p in problems]
     target_cut = deadline.hit  # the volume stages stop early once the limit has passed
     with progress.stage("polytopes"):
-        search = portion(deadline, SEARCH_SHARE)
+        search = deadline.portion(SEARCH_SHARE)
         candidates = [c for p in problems for c in solver.run(p, config, rng, progress, search)]
-        if search is not None:
-            deadline.absorb(search)
+        deadline.absorb(search)
         if not candidates and deadline.hit:  # cut short with nothing: the EA's first guess at the object
             whole = problems[0] if len(problems) == 1 else merge_problems(problems)
             candidates = SOLVERS["ea"].run(whole, config, rng, progress, deadline)
@@ -339,15 +338,16 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     if deadline.hit:
         return None, None, info
     tolerance = float(config.mesh.tolerance) * float(diagonal)
+    meshes = [p.mesh() for p in parts]
     if parts:  # every point the planes' parts explain within the tolerance: nothing curved is left over
-        info["points_p95"] = near = float(np.percentile(distance_to_union([p.mesh() for p in parts], cloud.points), 95))
+        info["points_p95"] = near = float(np.percentile(distance_to_union(meshes, cloud.points), 95))
         if near <= tolerance:
             return None, None, info
     try:
         solid = cloud_solid(cloud, planes, config.volume, diagonal, deadline)
     except PolysimError:  # the cloud encloses nothing (a sheet): the planes' parts stand
         return None, None, info
-    info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
+    info["misfit_planes"] = before = misfit(meshes, solid, tolerance) if parts else 1.0
     if before <= CURVED_MISFIT or deadline.expired():  # not started past the limit
         return None, None, info
     # fitted on the mesh path's grid, finer than the volume stage's: the parts answer to it within the tolerance
@@ -356,16 +356,17 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
         solid = cloud_solid(cloud, planes, fine, diagonal, deadline)
     except PolysimError:
         return None, None, info
-    info["misfit_planes"] = before = misfit([p.mesh() for p in parts], solid, tolerance) if parts else 1.0
+    info["misfit_planes"] = before = misfit(meshes, solid, tolerance) if parts else 1.0
     if before <= CURVED_MISFIT:  # the finer solid is the judge: within it, the planes' parts stand
         return None, None, info
     hulls = decompose(solid, config.mesh, deadline).hulls
     fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
-    info["misfit_solid"] = after = misfit([p.mesh() for p in fitted], solid, tolerance) if fitted else 1.0
+    fitted_meshes = [p.mesh() for p in fitted]
+    info["misfit_solid"] = after = misfit(fitted_meshes, solid, tolerance) if fitted else 1.0
     if after >= before:
         return None, None, info
     # the solid is only the cloud's guess: the parts fitted to it must also explain the points
-    info["points_p95_solid"] = near = (float(np.percentile(distance_to_union([p.mesh() for p in fitted], cloud.points), 95))
+    info["points_p95_solid"] = near = (float(np.percentile(distance_to_union(fitted_meshes, cloud.points), 95))
                                        if fitted else np.inf)
     if near > min(CURVED_POINTS * tolerance, info.get("points_p95", np.inf)):
         return None, None, info
@@ -386,7 +387,7 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
         return None
     deadline = Deadline(config.time_limit)  # as for a cloud: the budget runs from the loaded input on
     with progress.stage("decompose"):
-        search = portion(deadline, SEARCH_SHARE)
+        search = deadline.portion(SEARCH_SHARE)
         result = decompose(solid, settings, search)
         deadline.absorb(search)
     if not result.hulls:
