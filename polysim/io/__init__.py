@@ -286,7 +286,8 @@ def _normals(points: np.ndarray, file_normals: np.ndarray | None, mode: str,
         return unit, "file"
     ignored = unit is not None and mode in ("auto", "orient") and normals_ignore_geometry(points, unit, config.k)
     if unit is None or mode == "estimate" or ignored:
-        estimated = estimate_normals(points, k=config.k, chunk=config.chunk)
+        estimated = estimate_normals(points, config.k, config.chunk, config.noise_spread, config.max_k,
+                                     config.refits)
         signs, _ = orientation_signs(points, estimated, config)
         return estimated * signs[:, None], "estimated (the file's normals disagree with its points)" if ignored \
             else "estimated"

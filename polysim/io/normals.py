@@ -61,6 +61,12 @@ class NormalConfig:
         cells_per_point: the grid also stays under this many cells per point (but at least 2^18
             cells), so a small cloud with a far outlier costs milliseconds and a few MB, not a
             max_cells grid (count).
+        noise_spread: PCA neighbourhoods of a noisy cloud grow past ``k`` points until they are
+            this many times wider than the noise is thick (ratio of standard deviations;
+            ``estimate_normals``).
+        max_k: most neighbours per point of those grown neighbourhoods (count).
+        refits: reweighted PCA refits per normal, neighbours weighted by their distance to the
+            point's tangent plane (count; ``estimate_normals``).
         chunk: points per batch in the k-NN and PCA passes (bounds memory to ~chunk·k·100 bytes).
     """
 
@@ -75,6 +81,9 @@ class NormalConfig:
     min_voting: float = 0.1
     max_cells: int = 1 << 23
     cells_per_point: int = 256
+    noise_spread: float = 2.75
+    max_k: int = 128
+    refits: int = 3
     chunk: int = 1 << 16
 
 
@@ -165,25 +174,72 @@ def mean_spacing(points: np.ndarray, k: int = 8) -> float:
     return _spacing_from(dist) * size
 
 
-def estimate_normals(points: np.ndarray, k: int = 16, chunk: int = 1 << 16) -> np.ndarray:
-    """Unit normals (n, 3) from PCA of each point's k nearest neighbours; signs are arbitrary.
+def estimate_normals(points: np.ndarray, k: int = 16, chunk: int = 1 << 16, noise_spread: float = 2.75,
+                     max_k: int = 128, refits: int = 3) -> np.ndarray:
+    """Unit normals (n, 3) from PCA of each point's nearest neighbours; signs are arbitrary.
 
     The eigenvector of the smallest eigenvalue of the neighbourhood covariance, computed in batches
-    of ``chunk`` points (batched covariance + ``np.linalg.eigh``) so memory stays bounded for 1M+ points.
-    Signs are made deterministic (largest component positive); use ``orient_normals`` for outward.
+    (batched covariance + ``np.linalg.eigh``) so memory stays bounded for 1M+ points. The
+    neighbourhood holds ``k`` points on a clean cloud and more on a noisy one
+    (:func:`noise_scaled_k`), up to ``max_k``: a neighbourhood not much wider than the noise is
+    thick and its normal is noise. Each fit is then redone ``refits`` times with the neighbours
+    weighted by their distance to the point's current tangent plane (Gaussian, 1.5 noise widths):
+    near a crease or the rim of a thin leg the neighbours on the other face stop pulling the normal
+    into a blend of the two. Signs are made deterministic (largest component positive); use
+    ``orient_normals`` for outward.
     """
     pts, _ = _check_points(points, k)
     tree = cKDTree(pts)
+    k, noise = noise_scaled_k(pts, k, noise_spread, max_k, tree)
+    chunk = max(1024, chunk * 16 // k)  # memory per batch stays that of 16 neighbours
     out = np.empty_like(pts)
     for start in range(0, len(pts), chunk):
-        _, idx = tree.query(pts[start : start + chunk], k=min(k, len(pts)))
+        here = pts[start : start + chunk]
+        _, idx = tree.query(here, k=k)
         nbr = pts[idx]
-        nbr -= nbr.mean(axis=1, keepdims=True)
-        cov = np.einsum("nki,nkj->nij", nbr, nbr)
-        _, vectors = np.linalg.eigh(cov)
-        out[start : start + chunk] = vectors[:, :, 0]
+        weight = np.ones(idx.shape)
+        for refit in range(refits + 1):
+            centre = np.einsum("nk,nki->ni", weight, nbr) / weight.sum(axis=1)[:, None]
+            spread = (nbr - centre[:, None, :]) * np.sqrt(weight)[..., None]
+            normal = np.linalg.eigh(np.einsum("nki,nkj->nij", spread, spread))[1][:, :, 0]
+            if refit < refits:
+                height = np.einsum("nj,nkj->nk", normal, nbr - here[:, None, :]) / noise
+                weight = np.exp(-0.5 * np.minimum(height**2, 50.0))
+                weight[:, 0] = 1.0  # the point itself: never an all-zero neighbourhood
+        out[start : start + chunk] = normal
     biggest = np.take_along_axis(out, np.argmax(np.abs(out), axis=1)[:, None], axis=1)
     return out * np.where(biggest < 0, -1.0, 1.0)
+
+
+#: ``noise_scaled_k`` measures the noise on an evenly strided sample of at most this many points.
+NOISE_SAMPLE = 20_000
+
+
+def noise_scaled_k(points: np.ndarray, k: int, noise_spread: float, max_k: int,
+                   tree: cKDTree | None = None) -> tuple[int, float]:
+    """(Neighbours per point, ``k`` to ``max_k``, for PCA normals whose neighbourhoods are
+    ``noise_spread`` times wider (in-plane standard deviation) than thick; the weighting width of
+    the refits: 1.5 noise standard deviations, at least 5% of the ``k``-neighbourhood's width).
+
+    Both widths are medians over a strided sample of the ``k``-neighbour PCA: the square roots of
+    the middle and the smallest eigenvalue. The width grows like the square root of the neighbour
+    count, so the count is scaled by the square of the missing ratio; a clean cloud keeps ``k``.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    k = min(k, len(pts))
+    tree = cKDTree(pts) if tree is None else tree
+    sample = pts[:: max(1, len(pts) // NOISE_SAMPLE)]
+    _, idx = tree.query(sample, k=k)
+    nbr = pts[idx]
+    nbr -= nbr.mean(axis=1, keepdims=True)
+    values = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nbr, nbr) / k)
+    thick = float(np.median(values[:, 0])) * k / max(k - 3, 1)  # three degrees of freedom fitted
+    wide = float(np.median(values[:, 1]))
+    if not wide > 0.0:  # collinear or coincident neighbourhoods: nothing to scale by
+        return k, 1.0
+    scaled = k * noise_spread**2 * thick / wide
+    count = int(np.clip(np.ceil(scaled), k, max(k, min(max_k, len(pts)))))
+    return count, max(1.5 * float(np.sqrt(thick)), 0.05 * float(np.sqrt(wide)))
 
 
 #: ``normals_ignore_geometry`` thresholds: how much more concentrated the given normal lines may be
