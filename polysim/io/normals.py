@@ -190,7 +190,9 @@ def estimate_normals(points: np.ndarray, k: int = 16, chunk: int = 1 << 16, nois
     """
     pts, _ = _check_points(points, k)
     tree = cKDTree(pts)
+    base = min(k, len(pts))
     k, noise = noise_scaled_k(pts, k, noise_spread, max_k, tree)
+    refits = refits if k > base else 0
     chunk = max(1024, chunk * 16 // k)  # memory per batch stays that of 16 neighbours
     out = np.empty_like(pts)
     for start in range(0, len(pts), chunk):
@@ -219,7 +221,7 @@ def noise_scaled_k(points: np.ndarray, k: int, noise_spread: float, max_k: int,
                    tree: cKDTree | None = None) -> tuple[int, float]:
     """(Neighbours per point, ``k`` to ``max_k``, for PCA normals whose neighbourhoods are
     ``noise_spread`` times wider (in-plane standard deviation) than thick; the weighting width of
-    the refits: 1.5 noise standard deviations, at least 5% of the ``k``-neighbourhood's width).
+    the refits: 1.5 noise standard deviations).
 
     Both widths are medians over a strided sample of the ``k``-neighbour PCA: the square roots of
     the middle and the smallest eigenvalue. The width grows like the square root of the neighbour
@@ -235,11 +237,11 @@ def noise_scaled_k(points: np.ndarray, k: int, noise_spread: float, max_k: int,
     values = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nbr, nbr) / k)
     thick = float(np.median(values[:, 0])) * k / max(k - 3, 1)  # three degrees of freedom fitted
     wide = float(np.median(values[:, 1]))
-    if not wide > 0.0:  # collinear or coincident neighbourhoods: nothing to scale by
+    if not (wide > 0.0 and thick > 0.0):  # clean, collinear or coincident: nothing to scale by
         return k, 1.0
     scaled = k * noise_spread**2 * thick / wide
     count = int(np.clip(np.ceil(scaled), k, max(k, min(max_k, len(pts)))))
-    return count, max(1.5 * float(np.sqrt(thick)), 0.05 * float(np.sqrt(wide)))
+    return count, 1.5 * float(np.sqrt(thick))
 
 
 #: ``normals_ignore_geometry`` thresholds: how much more concentrated the given normal lines may be
