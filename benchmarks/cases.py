@@ -18,6 +18,8 @@ Grid (not the full cross product, which would be 12 solids x 3 x 3 x 3 = 324 clo
   0.3% noise, once with their face normals and once without (normals estimated, as a scan's are),
   scored against the mesh's own winding-number solid (``polysim.io.mesh_solid``); CoACD runs on the
   mesh itself.
+- ``unoriented``: the scaling solids at 30k and 1M points (judged noise/outliers) without normals
+  (issue 17: the 1M cloud should give the 30k one's part count and IoU within 0.01), polysim only.
 - ``frontier``: the larger scenes of ``polysim.evaluation.shapes.FRONTIER`` (issue 17: tens of parts,
   thin walls) at 30k points, 0.3% and 1% noise at 1% outliers, polysim only; not judged.
 """
@@ -49,6 +51,7 @@ SIZES = (10_000, 100_000)
 SCALING_SOLIDS = ("l_bracket", "table")
 SCALING_SIZES = (10_000, 30_000, 100_000, 300_000, 1_000_000)
 QUICK_SCALING_SIZES = (5_000, 10_000)
+UNORIENTED_SIZES = (30_000, 1_000_000)
 FRONTIER_NOISES = (0.003, 0.01)
 NOISE_LEVELS = (0.003, 0.01)
 NOISE_REPLICAS = 2
@@ -62,7 +65,7 @@ class Case:
 
     Attributes:
         id: unique name, also the seed source (``seed``).
-        group: "base", "size", "noise", "real", "sampled", "frontier" or "scaling".
+        group: "base", "size", "noise", "real", "sampled", "frontier", "scaling" or "unoriented".
         solid: the test solid's name (synthetic cases) or None.
         path: the data file's name in ``DATA_DIR`` (real cases) or None.
         n_points: points sampled (synthetic, and meshes) (count).
@@ -121,6 +124,12 @@ def synthetic_case(solid: str, n: int, noise: float, outliers: float, group: str
                 outliers=outliers, true_parts=get_solid(solid).part_count, judged=judged)
 
 
+def unoriented_case(solid: str, n: int) -> Case:
+    """``solid`` at ``n`` points, judged noise/outliers, given to the methods without normals."""
+    case = synthetic_case(solid, n, JUDGED_NOISE, JUDGED_OUTLIERS, "unoriented")
+    return dataclasses.replace(case, id=f"unoriented/{case.id}", normals=False)
+
+
 def noise_replica(solid: str, noise: float, replica: int) -> Case:
     """The ``replica``-th extra cloud of ``solid`` at ``noise`` (group "noise"; own id, so own seed)."""
     case = synthetic_case(solid, BASE_POINTS, noise, JUDGED_OUTLIERS, "noise")
@@ -170,6 +179,7 @@ def all_cases(quick: bool = False) -> list[Case]:
     for solid in SCALING_SOLIDS:
         for n in SCALING_SIZES:
             cases.append(synthetic_case(solid, n, JUDGED_NOISE, JUDGED_OUTLIERS, "scaling"))
+    cases += [unoriented_case(solid, n) for solid in SCALING_SOLIDS for n in UNORIENTED_SIZES]
     return cases
 
 
@@ -202,8 +212,8 @@ def _build_synthetic(case: Case) -> BuiltCase:
     base = get_solid(case.solid)
     solid = base.transformed(random_rigid_transform(case.seed, size=base.diagonal))
     sample = sample_surface(solid, case.n_points, case.noise, case.outliers, random_state=case.seed + 1)
-    # strip the true plane and part labels: methods get points and normals only
-    cloud = PointCloud(sample.points, sample.normals, name=case.solid)
+    # strip the true plane and part labels: methods get points and normals only (or points only)
+    cloud = PointCloud(sample.points, sample.normals if case.normals else None, name=case.solid)
     return BuiltCase(case, cloud, list(solid.parts), solid.union_mesh())
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from polysim.errors import PolysimError
-from polysim.io.normals import NormalConfig, estimate_normals, mean_spacing, orient_normals, orientation_signs
+from polysim.io.normals import (NormalConfig, estimate_normals, mean_spacing, noise_scaled_k, orient_normals,
+                                orientation_signs)
 from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 CLOSED_SOLIDS = ["box", "l_bracket", "u_channel", "t_shape", "stairs", "two_boxes", "hex_prism", "tilted_l_bracket", "chair"]
@@ -155,3 +156,21 @@ def test_unoriented_file_normals_fail_the_outside_votes(data_dir, name):
     raw = read_raw(data_dir / name)
     assert outward_evidence(raw.points, raw.normals, NormalConfig()) < KEEP_EVIDENCE - 0.15
     assert load(data_dir / name).meta["normals"] == "file-reoriented"
+
+
+def test_noisy_dense_cloud_grows_neighbourhoods_and_keeps_thin_legs_outward():
+    """At 0.3% noise on a 100k-point table a point's 16 neighbours span barely more than the noise:
+    their normals pointed 8% of the points inward and only 42% lay within 20° of the truth. The
+    neighbourhood grows with the noise and its fit is reweighted towards the point's own face."""
+    cloud = sample_surface(get_solid("table"), 100_000, noise=0.003, random_state=3)
+    k, width = noise_scaled_k(cloud.points, 16, NormalConfig().noise_spread, NormalConfig().max_k)
+    assert 32 <= k <= NormalConfig().max_k and width > 0
+    oriented = orient_normals(cloud.points, estimate_normals(cloud.points))
+    dot = np.einsum("ij,ij->i", oriented, cloud.normals)
+    assert np.mean(dot < 0) <= 0.01
+    assert np.mean(dot > np.cos(np.radians(20))) >= 0.8
+
+
+def test_clean_cloud_keeps_k_neighbours():
+    cloud = sample_surface(get_solid("table"), 20_000, random_state=3)
+    assert noise_scaled_k(cloud.points, 16, NormalConfig().noise_spread, NormalConfig().max_k)[0] == 16
