@@ -159,8 +159,8 @@ def test_unoriented_file_normals_fail_the_outside_votes(data_dir, name):
 
 
 def test_noisy_dense_cloud_grows_neighbourhoods_and_keeps_thin_legs_outward():
-    """At 0.3% noise on a 100k-point table a point's 16 neighbours span barely more than the noise:
-    their normals pointed 8% of the points inward and only 42% lay within 20° of the truth. The
+    """At 0.3% noise on a 100k-point table a point's 16 neighbours span barely more than the noise
+    (their normals turned ~5% of the points inward, fewer than half within 20° of the truth); the
     neighbourhood grows with the noise and its fit is reweighted towards the point's own face."""
     cloud = sample_surface(get_solid("table"), 100_000, noise=0.003, random_state=3)
     k, width = noise_scaled_k(cloud.points, 16, NormalConfig().noise_spread, NormalConfig().max_k)
