@@ -58,7 +58,7 @@ def plan(cases: list, methods: list[str]) -> list[tuple]:
     for case in cases:
         for method in methods:
             if method in PEER_METHODS or method == "oracle":
-                if case.group in ("scaling", "frontier") or not (case.judged or case.group in ("real", "sampled")):
+                if case.group in ("scaling", "unoriented", "frontier") or not (case.judged or case.group in ("real", "sampled")):
                     continue
                 if case.group == "sampled" and not case.normals:  # the peers run on the mesh: once per file
                     continue
@@ -73,13 +73,13 @@ def priority(pair: tuple) -> tuple:
     per cloud) and the largest clouds last, so a ``--budget`` cuts the least informative runs."""
     case, method = pair
     peer = method_seed(method)[0] in PEER_METHODS
-    if case.group == "scaling":
+    if case.group in ("scaling", "unoriented"):
         rank = 4 if case.n_points <= 100_000 else (6 if case.n_points <= 300_000 else 8)
     elif peer:
         rank = 3 if method != "coacd-poisson" else (5 if case.judged else 7)
     else:
         rank = 0 if case.judged else {"real": 1, "sampled": 1, "base": 2, "noise": 3, "frontier": 2, "size": 4}[case.group]
-    return (rank, case.group == "real" and peer, case.n_points if case.group == "scaling" else 0)
+    return (rank, case.group == "real" and peer, case.n_points if case.group in ("scaling", "unoriented") else 0)
 
 
 def run_file(out: Path, case, method: str) -> Path:

@@ -24,6 +24,7 @@ labels.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from polysim.errors import PolysimError
 from polysim.geometry.cloud import PointCloud
@@ -52,11 +53,41 @@ def _to_input_frame(eqs: np.ndarray, centre: np.ndarray, scale: float) -> np.nda
     return out
 
 
-def _signed(cloud: PointCloud, config: PlaneConfig) -> bool:
-    """Whether the signs of the cloud's normals are trusted (``PlaneConfig.trust_orientation``)."""
+def _signed(cloud: PointCloud, config: PlaneConfig, points: np.ndarray | None = None,
+            normals: np.ndarray | None = None) -> bool:
+    """Whether the signs of the cloud's normals are trusted (``PlaneConfig.trust_orientation``).
+
+    Estimated normals are trusted when given the ``points`` and oriented ``normals`` they were
+    estimated on and their signs are locally consistent (``sign_disagreement`` at most
+    ``MAX_SIGN_DISAGREEMENT``): a cloud whose orientation split faces is left to the sign-blind tests.
+    """
     if config.trust_orientation is not None:
         return config.trust_orientation
-    return cloud.normals is not None and cloud.meta.get("normals") != "estimated"
+    if cloud.normals is None:
+        return False
+    if cloud.meta.get("normals") != "estimated":
+        return True
+    return points is not None and sign_disagreement(points, normals, config.k_neighbors) <= MAX_SIGN_DISAGREEMENT
+
+
+#: Estimated normals whose signs disagree on more of the coplanar neighbour pairs are not trusted.
+MAX_SIGN_DISAGREEMENT = 0.01
+
+
+def sign_disagreement(points: np.ndarray, normals: np.ndarray, k: int) -> float:
+    """Fraction of k-NN pairs lying on one face (normal lines within 20°, each on the other's
+    tangent plane within 10°) whose oriented normals point opposite ways: a consistently oriented
+    cloud has almost none; one whose orientation flipped patches of its faces has them along every seam."""
+    k = min(k, len(points) - 1)
+    if k < 1:
+        return 0.0
+    dist, idx = cKDTree(points).query(points, k=k + 1)
+    dist, idx = dist[:, 1:], idx[:, 1:]
+    offset = points[idx] - points[:, None, :]
+    dot = np.einsum("ij,ikj->ik", normals, normals[idx])
+    elevation = np.maximum(np.abs(np.einsum("ij,ikj->ik", normals, offset)), np.abs(np.einsum("ikj,ikj->ik", normals[idx], offset)))
+    coplanar = (np.abs(dot) > np.cos(np.radians(20.0))) & (elevation < np.sin(np.radians(10.0)) * dist)
+    return float(np.mean(dot[coplanar] < 0)) if coplanar.any() else 0.0
 
 
 def _oriented_normals(cloud: PointCloud) -> np.ndarray:
@@ -123,7 +154,8 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
         sample = np.sort(rng.choice(n, config.max_detect_points, replace=False))
     else:
         sample = np.arange(n)
-    ctx, eps = _detection_context(pts[sample], normals[sample], _signed(cloud, config), config)
+    signed = _signed(cloud, config, pts[sample], normals[sample])
+    ctx, eps = _detection_context(pts[sample], normals[sample], signed, config)
     labels, eqs = _merged_planes(ctx, *_grow_segments(ctx, eps, rng, deadline), eps)
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
