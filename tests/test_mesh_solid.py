@@ -44,6 +44,22 @@ def test_open_duplicated_multibody_mesh_gives_a_sensible_solid():
     assert not solid.contains(np.array([[2.0, 2.0, 2.0], [-0.4, 0.9, 0.9]])).any()
 
 
+def test_a_mesh_wound_inward_is_the_same_solid(tmp_path):
+    """Every face flipped (winding number -1 inside, as some visual meshes are): the same solid and
+    the same reconstruction as the outward-wound mesh, not an empty one."""
+    mesh = trimesh.creation.box((1.0, 0.6, 0.4))
+    flipped = RawMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)[:, ::-1])
+    outward = mesh_solid(RawMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)), "box.stl")
+    inward = mesh_solid(flipped, "box.stl")
+    assert abs(inward.volume - 0.24) < 0.05 * 0.24
+    assert np.array_equal(inward.inside, outward.inside)
+    path = tmp_path / "inward.stl"
+    trimesh.Trimesh(flipped.vertices, flipped.faces, process=False).export(path)
+    rec = reconstruct(path)
+    assert len(rec.polytopes) == 1
+    assert mesh_volume_iou([p.vertices for p in rec.polytopes], outward) > 0.95
+
+
 def test_a_mesh_enclosing_nothing_is_refused_naming_the_file(tmp_path):
     path = tmp_path / "sheet.obj"
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n")

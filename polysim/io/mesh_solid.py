@@ -104,8 +104,9 @@ class MeshSolid:
 
 
 def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Generalised winding number (libigl) of each point: exact for small meshes, the fast
-    (Barnes-Hut) approximation for large ones, where it is cheaper; chunked to bound memory.
+    """Magnitude of the generalised winding number (libigl) of each point: exact for small meshes,
+    the fast (Barnes-Hut) approximation for large ones, where it is cheaper; chunked to bound memory.
+    The magnitude, because a mesh wound inward (as visual meshes often are) still bounds a solid.
     Rounded to 1e-9: libigl's sums differ in their last bits from one call to the next within a
     process, and comparisons of them (which side of a face is inside) must repeat."""
     import igl
@@ -118,7 +119,7 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
     step = 200_000
     for start in range(0, len(q), step):
         out[start:start + step] = evaluate(v, f, q[start:start + step])
-    return np.round(out, 9)
+    return np.abs(np.round(out, 9))
 
 
 def _inside_grid(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, spacing: float,
