@@ -137,10 +137,15 @@ def main(argv: list[str] | None = None) -> int:
     tolerances = [] if args.no_polysim else [DecomposeConfig().tolerance if t is None else t for t in args.tolerance]
     earlier = {(r["name"], k): v for f in args.coacd_from for r in json.loads(f.read_text())
                for k, v in r.items() if k.startswith("coacd@")}
+    paths = corpus(args.quick)
+    if args.only:
+        names = {n: p for p in paths for n in (p.stem, f"{p.parent.name}/{p.name}")}
+        unknown = [n for n in args.only if n not in names]
+        if unknown:
+            ap.error(f"--only: not in the corpus: {', '.join(unknown)} (give stems or folder/file names)")
+        paths = [p for p in paths if p.stem in args.only or f"{p.parent.name}/{p.name}" in args.only]
     rows = []
-    for path in corpus(args.quick):
-        if args.only and path.stem not in args.only and f"{path.parent.name}/{path.name}" not in args.only:
-            continue
+    for path in paths:
         reference = load_mesh_solid(path, SolidConfig(resolution=180, max_cells=3_000_000))
         result = {"mesh": str(path), "name": path.parent.name + "/" + path.name,
                   "watertight": bool(reference.info["watertight"]), "faces": reference.info["faces_read"]}

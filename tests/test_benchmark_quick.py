@@ -165,3 +165,13 @@ def test_select_takes_exact_ids():
     cases = all_cases()
     assert [c.id for c in select(cases, ["=box/n0.003/o0.01/30k"])] == ["box/n0.003/o0.01/30k"]
     assert len(select(cases, ["box/n0.003/o0.01/30k"])) > 1
+
+
+def test_bench_meshes_refuses_a_name_outside_the_corpus(capsys):
+    """A misspelt ``--only`` name is an error naming it, not a silently shorter run."""
+    from benchmarks.bench_meshes import main
+
+    with pytest.raises(SystemExit) as err:
+        main(["--only", "duck_vhacd.obj", "--threshold"])
+    assert err.value.code == 2
+    assert "duck_vhacd.obj" in capsys.readouterr().err
