@@ -12,6 +12,7 @@ from polysim.errors import PolysimError
 from polysim.io import load
 from polysim.evaluation.planes import match_planes
 from polysim.stages.planes import PlaneConfig, Planes, extract_planes, fit_plane
+from polysim.stages.planes.extract import sign_disagreement
 from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 
 NOISE, OUTLIERS = 0.003, 0.01
@@ -288,3 +289,11 @@ def test_cube_pwn_planar_faces_and_curved_hole(data_dir) -> None:
         for sign in (1, -1):
             hit = (np.abs(planes.equations[:, axis] - sign) < 1e-3) & (np.abs(planes.equations[:, 3] - value) < 1e-3)
             assert hit.sum() == 1, (axis, value, sign)
+
+
+def test_sign_disagreement_tells_consistent_from_flipped_normals():
+    """Estimated normals are trusted by the side tests only when neighbours on one face agree in sign."""
+    cloud = sample_surface(get_solid("l_bracket"), 8000, noise=0.003, random_state=4)
+    assert sign_disagreement(cloud.points, cloud.normals, 12) < 0.01
+    flips = np.random.default_rng(0).choice([-1.0, 1.0], size=len(cloud))
+    assert sign_disagreement(cloud.points, cloud.normals * flips[:, None], 12) > 0.3
