@@ -65,8 +65,8 @@ class NormalConfig:
             this many times wider than the noise is thick (ratio of standard deviations;
             ``estimate_normals``).
         max_k: most neighbours per point of those grown neighbourhoods (count).
-        refits: reweighted PCA refits per normal, neighbours weighted by their distance to the
-            point's tangent plane (count; ``estimate_normals``).
+        refits: reweighted PCA refits per normal of a grown neighbourhood, neighbours weighted by
+            their distance to the point's tangent plane (count; ``estimate_normals``).
         chunk: points per batch in the k-NN and PCA passes (bounds memory to ~chunk·k·100 bytes).
     """
 
@@ -182,10 +182,10 @@ def estimate_normals(points: np.ndarray, k: int = 16, chunk: int = 1 << 16, nois
     (batched covariance + ``np.linalg.eigh``) so memory stays bounded for 1M+ points. The
     neighbourhood holds ``k`` points on a clean cloud and more on a noisy one
     (:func:`noise_scaled_k`), up to ``max_k``: a neighbourhood not much wider than the noise is
-    thick and its normal is noise. Each fit is then redone ``refits`` times with the neighbours
-    weighted by their distance to the point's current tangent plane (Gaussian, 1.5 noise widths):
-    near a crease or the rim of a thin leg the neighbours on the other face stop pulling the normal
-    into a blend of the two. Signs are made deterministic (largest component positive); use
+    thick and its normal is noise. Grown neighbourhoods reach across creases, so each of their fits
+    is redone ``refits`` times with the neighbours weighted by their distance to the point's current
+    tangent plane (Gaussian, 1.5 noise widths): near a crease or the rim of a thin leg the
+    neighbours on the other face stop pulling the normal into a blend of the two. Signs are made deterministic (largest component positive); use
     ``orient_normals`` for outward.
     """
     pts, _ = _check_points(points, k)

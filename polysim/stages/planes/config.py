@@ -88,9 +88,11 @@ class PlaneConfig:
         min_side_neighbors: a point with fewer same-facing neighbours among its k has no
             trustworthy PCA and does not seed region growing (count).
         trust_orientation: whether the side tests use the signs of the normals (True) or only
-            their lines (False). None (default) trusts the normals a cloud carries unless its
-            ``meta["normals"]`` says ``"estimated"``: estimated normals flip on thin plates and
-            acute wedges, where a signed test would split one face into two opposite planes.
+            their lines (False). None (default) trusts the normals a cloud carries, and estimated
+            ones (``meta["normals"]`` says ``"estimated"``) only when their signs agree between
+            coplanar neighbours (``extract.sign_disagreement``): estimated normals can flip on
+            thin plates and acute wedges, where a signed test would split one face into two
+            opposite planes.
         use_file_groups: when True and the cloud carries ``plane_labels`` (vg/bvg files), use the
             file's plane groups instead of detecting planes: each group is refitted by least squares,
             near-coplanar groups are merged as above and the file's labels are kept.
