@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from polysim.stages.planes.fitting import _compact, _components, _Gate, _interior, _noise, occupied_cells, _refit
+from polysim.stages.planes.fitting import (_compact, _components, _Gate, _interior, _noise, _Noise, occupied_cells,
+                                           _refit, residuals)
 from polysim.stages.planes.segments import _Context
+from polysim.stages.planes.sheets import merge_sheets, split_blended, truncated_sigma
 
 
 def _pick(dist: np.ndarray, cand: np.ndarray, eps: float) -> np.ndarray:
@@ -99,6 +103,22 @@ def _redundant(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float, f
     return dropped
 
 
+def _sheets(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float,
+            noise: _Noise) -> tuple[np.ndarray, np.ndarray]:
+    """Blended planes split into their parallel faces, the two sides of one noisy face joined
+    (``polysim.stages.planes.sheets``), then points reassigned and planes refitted."""
+    # the noise ε stands for, floor included: faces of a clean scan are flat only to within that
+    sigma = eps / ctx.config.noise_multiple
+    bend = ctx.config.curved_fraction * eps
+    labels, eqs = split_blended(ctx.points, ctx.outward, labels, eqs, sigma, ctx.min_support, bend)
+    group = merge_sheets(ctx.points, ctx.outward, labels, eqs, eps, sigma, ctx.config.merge_angle, ctx.min_support,
+                         bend)
+    labels = np.where(labels >= 0, group[np.maximum(labels, 0)], -1)
+    eqs = eqs[np.unique(group, return_index=True)[1]]
+    eqs = _refit(ctx.points, labels, eqs, _interior(labels, ctx.idx, ctx.same), ctx.outward, noise, ctx.side)
+    return _assign_local(ctx, labels, eqs, eps), eqs
+
+
 def _settle(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Assignment, noise-adapted ε, splitting into connected pieces and minimum support, refits."""
     config = ctx.config
@@ -107,8 +127,15 @@ def _settle(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float) -> t
     noise = _noise(ctx.points, ctx.outward, labels, eqs, ctx.side)
     eqs = _refit(ctx.points, labels, eqs, _interior(labels, ctx.idx, ctx.same), ctx.outward, noise, ctx.side)
     noise = _noise(ctx.points, ctx.outward, labels, eqs, ctx.side)
+    # the labelled points lie within the ε they were assigned with: their MAD underestimates noise
+    # as wide as ε, which a truncated Gaussian's median corrects
+    cap = config.max_epsilon / config.noise_multiple
+    sigma = truncated_sigma(np.abs(residuals(ctx.points, labels, eqs)[labels >= 0]), eps, cap)
+    noise = dataclasses.replace(noise, position=max(noise.position, sigma))
     eps = float(np.clip(config.noise_multiple * noise.position, config.epsilon, config.max_epsilon))
     labels = _assign_local(ctx, _assign_free(ctx, labels, eqs, eps), eqs, eps)
+    labels, eqs = _sheets(ctx, labels, eqs, eps, noise)
+    k = len(eqs)
     labels = _split_pieces(ctx, labels)
     counts = np.bincount(labels[labels >= 0], minlength=k)
     cells = occupied_cells(ctx.points, labels, eqs, ctx.spacing, np.zeros(3))[0]

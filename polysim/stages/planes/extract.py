@@ -23,6 +23,8 @@ labels.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from polysim.errors import PolysimError
@@ -32,8 +34,9 @@ from polysim.stages.planes.assignment import _assign, _settle
 from polysim.stages.planes.config import PlaneConfig, Planes
 from polysim.stages.planes.fitting import (_compact, fit_plane, _Gate, _interior, _noise, _orient, _refit, residuals,
                                            robust_sigma)
-from polysim.util.deadline import Deadline
-from polysim.stages.planes.segments import _detection_context, _grow_segments, _merge, _merged_planes
+from polysim.util.deadline import Deadline, expired
+from polysim.stages.planes.segments import _Context, _detection_context, _grow_segments, _merge, _merged_planes
+from polysim.stages.planes.sheets import truncated_sigma
 
 
 def _normalised(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -95,6 +98,22 @@ def _planes_from_file(cloud: PointCloud, pts: np.ndarray, normals: np.ndarray,
     return _compact(labels, eqs, np.ones(len(eqs), dtype=bool))
 
 
+#: Detection is rerun with the ε measured on its own segments when that is this many times wider
+#: than the ε estimated from local neighbourhoods.
+REDETECT = 1.5
+
+
+def _segment_epsilon(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float) -> float:
+    """ε from the residuals of the segments found with ``eps`` (``truncated_sigma``: they were
+    cut at ``eps``), clipped like the detection ε."""
+    cfg = ctx.config
+    if not len(eqs):
+        return eps
+    sigma = truncated_sigma(np.abs(residuals(ctx.points, labels, eqs)[labels >= 0]), eps,
+                            cfg.max_epsilon / cfg.noise_multiple)
+    return float(np.clip(cfg.noise_multiple * sigma, cfg.epsilon, cfg.max_epsilon))
+
+
 def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
                    random_state: int | np.random.Generator | None = 0, deadline: Deadline | None = None) -> Planes:
     """Detect the planes of ``cloud`` and label each point with its plane (-1 = outlier).
@@ -125,6 +144,13 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
         sample = np.arange(n)
     ctx, eps = _detection_context(pts[sample], normals[sample], _signed(cloud, config), config)
     labels, eqs = _merged_planes(ctx, *_grow_segments(ctx, eps, rng, deadline), eps)
+    wider = _segment_epsilon(ctx, labels, eqs, eps)
+    if wider > REDETECT * eps and not expired(deadline):
+        # noise wider than the spacing of the points hides in k-NN neighbourhoods, and segments
+        # grown with too narrow an ε split one noisy face into its middle and its tails
+        ctx = dataclasses.replace(ctx, noise=dataclasses.replace(ctx.noise, position=wider / config.noise_multiple))
+        eps = wider
+        labels, eqs = _merged_planes(ctx, *_grow_segments(ctx, eps, rng, deadline), eps)
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
     labels, eqs, eps = _settle(ctx, labels, eqs, eps)

@@ -38,6 +38,24 @@ def local_pca(points: np.ndarray, idx: np.ndarray,
     return v[:, :, 0], curvature, w[:, 0] * count / np.maximum(count - 3, 1)
 
 
+def _is_curved(pts: np.ndarray, n: np.ndarray, d: float, eps: float, frac: float) -> bool:
+    """True when a quadratic height field over the plane explains clearly more than the plane:
+    the mark of a strip cut out of a curved surface rather than a flat face. Region growing calls
+    it on flat points only, since crease points within ε of the plane would look like a bend."""
+    if len(pts) < 12:
+        return False
+    uv = (pts - pts.mean(axis=0)) @ plane_basis(n).T
+    uv /= max(float(np.abs(uv).max()), 1e-300)
+    r = pts @ n - d
+    a, b = uv[:, 0], uv[:, 1]
+    design = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b], axis=1)
+    coef, *_ = np.linalg.lstsq(design, r, rcond=None)
+    lin = r - design[:, :3] @ np.linalg.lstsq(design[:, :3], r, rcond=None)[0]
+    quad = r - design @ coef
+    explained = float(np.mean(lin**2) - np.mean(quad**2))
+    return explained > (frac * eps) ** 2
+
+
 def _orient(n: np.ndarray, d: float, normals: np.ndarray) -> tuple[np.ndarray, float]:
     """Flip (n, d) so that n agrees on average with the oriented point normals of its support."""
     if normals is not None and len(normals) and float((normals @ n).sum()) < 0:

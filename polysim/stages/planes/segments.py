@@ -8,11 +8,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from polysim.util.deadline import Deadline, expired
-from polysim.geometry.frames import plane_basis
 from polysim.io.normals import knn, unit_vectors
 from polysim.stages.planes.config import PlaneConfig
-from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, local_pca,
-                                           _moments, _Noise, _noise, _normal_sums, _orient, _refit)
+from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, _is_curved,
+                                           local_pca, _moments, _Noise, _noise, _normal_sums, _orient, _refit)
+from polysim.stages.planes.sheets import two_sheets
 
 
 @dataclass(frozen=True)
@@ -33,24 +33,6 @@ class _Context:
     min_support: int  # smallest support of a plane
     min_piece: int  # smallest connected piece of a plane's support
     config: PlaneConfig
-
-
-def _is_curved(pts: np.ndarray, n: np.ndarray, d: float, eps: float, frac: float) -> bool:
-    """True when a quadratic height field over the plane explains clearly more than the plane:
-    the mark of a strip cut out of a curved surface rather than a flat face. Called on flat points
-    only, since crease points within ε of the plane would look like a bend."""
-    if len(pts) < 12:
-        return False
-    uv = (pts - pts.mean(axis=0)) @ plane_basis(n).T
-    uv /= max(float(np.abs(uv).max()), 1e-300)
-    r = pts @ n - d
-    a, b = uv[:, 0], uv[:, 1]
-    design = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b], axis=1)
-    coef, *_ = np.linalg.lstsq(design, r, rcond=None)
-    lin = r - design[:, :3] @ np.linalg.lstsq(design[:, :3], r, rcond=None)[0]
-    quad = r - design @ coef
-    explained = float(np.mean(lin**2) - np.mean(quad**2))
-    return explained > (frac * eps) ** 2
 
 
 def _principal(normals: np.ndarray) -> np.ndarray:
@@ -93,6 +75,14 @@ def _largest_piece(members: np.ndarray, idx: np.ndarray, size: int) -> np.ndarra
     return members[comp == np.argmax(np.bincount(comp))]
 
 
+def _two_flat_sheets(ctx: _Context, members: np.ndarray, eps: float) -> list[np.ndarray]:
+    """``members`` (sample indices) as two parallel flat faces when ``two_sheets`` splits them, else
+    []: a step between faces closer than the noise also looks like a bend to ``_is_curved``."""
+    upper = two_sheets(ctx.points[members], ctx.normals[members], _principal(ctx.normals[members]),
+                       ctx.noise.position, ctx.min_support, ctx.config.curved_fraction * eps)
+    return [] if upper is None else [members[~upper], members[upper]]
+
+
 def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
                         rng: np.random.Generator) -> list[np.ndarray]:
     """Planar segments (sample indices) inside one grown region: the whole region when one plane
@@ -101,8 +91,12 @@ def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
     pts, nrm, flat = ctx.points[region], ctx.normals[region], ctx.flat[region]
     n, d = _fit_like(pts, nrm, _principal(nrm), ctx.noise)
     n, d, mask = _refine(pts, nrm, flat, n, d, eps, ctx.angle, ctx.noise)
-    if mask.mean() >= cfg.region_fraction and not _is_curved(pts[mask & flat], n, d, eps, cfg.curved_fraction):
-        return [region[mask]]
+    if mask.mean() >= cfg.region_fraction:
+        if not _is_curved(pts[mask & flat], n, d, eps, cfg.curved_fraction):
+            return [region[mask]]
+        sheets = _two_flat_sheets(ctx, region[mask], eps)
+        if sheets:
+            return sheets
     segments: list[np.ndarray] = []
     free = np.ones(len(region), dtype=bool)
     failures = 0
@@ -127,11 +121,17 @@ def _segments_of_region(ctx: _Context, region: np.ndarray, eps: float,
         members = _largest_piece(region[members], ctx.idx, len(ctx.points))
         local = np.searchsorted(region, members)
         free[local] = False
-        if len(members) < ctx.min_support or _is_curved(ctx.points[members[ctx.flat[members]]], n, d, eps, cfg.curved_fraction):
+        if len(members) < ctx.min_support:
             failures += 1
             continue
+        found = [members]
+        if _is_curved(ctx.points[members[ctx.flat[members]]], n, d, eps, cfg.curved_fraction):
+            found = _two_flat_sheets(ctx, members, eps)
+            if not found:
+                failures += 1
+                continue
         failures = 0
-        segments.append(members)
+        segments.extend(found)
     return segments
 
 
