@@ -74,6 +74,9 @@ class EvolveConfig:
             F_p and its F_g reach this value (authors: F_p == 1); also the F_p up to which a new
             random polytope is closed with seed-side planes (``Operators._close``).
         min_voxels: a polytope with fewer voxel nodes than this is empty and never created.
+        restarts: independent runs (each its own random population, generations and polish) whose
+            fittest result is kept: one run can settle in a local optimum whose fitness is close to
+            another's with a different part count.
     """
 
     population: int = 50
@@ -93,10 +96,12 @@ class EvolveConfig:
     max_points: int = 2000
     accept_score: float = 0.99
     min_voxels: int = 4
+    restarts: int = 3
 
     def __post_init__(self) -> None:
-        if self.population < 2 or self.tournament < 1 or self.max_polytopes < 1:
-            raise PolysimError("evolve: population >= 2, tournament >= 1 and max_polytopes >= 1 required")
+        if self.population < 2 or self.tournament < 1 or self.max_polytopes < 1 or self.restarts < 1:
+            raise PolysimError("evolve: population >= 2, tournament >= 1, max_polytopes >= 1 and restarts >= 1 "
+                               "required")
         if not (1 <= self.min_planes <= self.max_planes):
             raise PolysimError(f"evolve: need 1 <= min_planes <= max_planes, got {self.min_planes}, {self.max_planes}")
         if not (0.0 < self.voxel < 0.5):
@@ -400,7 +405,8 @@ MIN_POPULATION_AT_LIMIT = 8
 def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(),
                    rng: np.random.Generator | None = None, progress=None,
                    deadline: Deadline | None = None) -> list[PolytopeCandidate]:
-    """Polytopes fitting one cluster, by the paper's EA, then a greedy :func:`polish` of the best.
+    """Polytopes fitting one cluster: the fittest of ``config.restarts`` runs of the paper's EA,
+    each ending in a greedy :func:`polish` of its best individual.
 
     Args:
         problem: the cluster (points, planes P_c, G_N, target volume, ε, bounds).
@@ -426,6 +432,22 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
             if progress is not None:
                 progress.bar(1, 1, label)
             return _candidates(fit, (full,))
+    best: Individual = ()
+    for run in range(config.restarts):  # past the limit, the runs already made stand
+        if run and deadline is not None and deadline.expired():
+            break
+        found = _evolve(fit, ops, config, rng, progress, deadline, label)
+        if not best or fit(found) > fit(best) + 1e-12:
+            best = found
+    if progress is not None:
+        progress.bar(config.max_iterations, config.max_iterations, label)
+    return _candidates(fit, best)
+
+
+def _evolve(fit: ClusterFitness, ops: Operators, config: EvolveConfig, rng: np.random.Generator, progress,
+            deadline: Deadline | None, label: str) -> Individual:
+    """One run of the EA from a random population, its best individual polished."""
+    full = fit.all_planes_key()
     population: list[Individual] = []
     for _ in range(config.population):  # past the limit, stop once a few non-empty individuals exist
         population.append(ops.random_individual())
@@ -465,9 +487,7 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
             stall += 1
             if stall >= config.stall_iterations:
                 break
-    if progress is not None:
-        progress.bar(config.max_iterations, config.max_iterations, label)
-    return _candidates(fit, polish(fit, best, deadline))
+    return polish(fit, best, deadline)
 
 
 def polish(fit: ClusterFitness, individual: Individual, deadline: Deadline | None = None) -> Individual:
