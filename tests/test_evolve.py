@@ -101,10 +101,10 @@ def test_a_convex_cluster_is_accepted_without_search():
 def test_generations_are_reported_and_capped(tilted_l):
     _, _, whole = tilted_l
     bars = Bars()
-    config = EvolveConfig(max_iterations=5, stall_iterations=100)
+    config = EvolveConfig(max_iterations=5, stall_iterations=100, restarts=2)
     evolve_cluster(whole, config, np.random.default_rng(0), progress=bars)
-    assert [d for d, _, _ in bars.calls] == [0, 1, 2, 3, 4, 5]
-    assert all(t == 5 and lab == "object" for _, t, lab in bars.calls)
+    assert [d for d, _, _ in bars.calls] == list(range(11))  # both runs' generations on one bar
+    assert all(t == 10 and lab == "object" for _, t, lab in bars.calls)
 
 
 
@@ -115,7 +115,7 @@ def test_a_spent_deadline_stops_the_generations_and_returns_the_best_so_far(tilt
     spent = Deadline(1e-9)
     cands = evolve_cluster(whole, config, np.random.default_rng(0), progress=bars, deadline=spent)
     assert spent.hit and len(cands) >= 1  # the initial population's best, unpolished
-    assert [d for d, _, _ in bars.calls] == [50]  # no generation ran, the bar is closed
+    assert [d for d, _, _ in bars.calls] == [config.restarts * 50]  # no generation ran, the bar is closed
     unlimited = Deadline(None)
     runs = [evolve_cluster(whole, config, np.random.default_rng(0), deadline=d) for d in (None, unlimited)]
     assert not unlimited.hit

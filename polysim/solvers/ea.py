@@ -433,20 +433,22 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
                 progress.bar(1, 1, label)
             return _candidates(fit, (full,))
     best: Individual = ()
+    total = config.restarts * config.max_iterations
     for run in range(config.restarts):  # past the limit, the runs already made stand
         if run and deadline is not None and deadline.expired():
             break
-        found = _evolve(fit, ops, config, rng, progress, deadline, label)
+        found = _evolve(fit, ops, config, rng, progress, deadline, label, run)
         if not best or fit(found) > fit(best) + 1e-12:
             best = found
     if progress is not None:
-        progress.bar(config.max_iterations, config.max_iterations, label)
+        progress.bar(total, total, label)
     return _candidates(fit, best)
 
 
 def _evolve(fit: ClusterFitness, ops: Operators, config: EvolveConfig, rng: np.random.Generator, progress,
-            deadline: Deadline | None, label: str) -> Individual:
-    """One run of the EA from a random population, its best individual polished."""
+            deadline: Deadline | None, label: str, run: int) -> Individual:
+    """Run ``run`` of the EA from a random population, its best individual polished (the
+    progress bar counts the generations of every run)."""
     full = fit.all_planes_key()
     population: list[Individual] = []
     for _ in range(config.population):  # past the limit, stop once a few non-empty individuals exist
@@ -462,7 +464,7 @@ def _evolve(fit: ClusterFitness, ops: Operators, config: EvolveConfig, rng: np.r
         if deadline is not None and deadline.expired():
             break
         if progress is not None:
-            progress.bar(gen, config.max_iterations, label)
+            progress.bar(run * config.max_iterations + gen, config.restarts * config.max_iterations, label)
         elite = _elite(fit, population, config.max_polytopes)
         scores = np.array([fit(ind) for ind in population])
         nxt: list[Individual] = [best] + ([elite] if elite else [])
