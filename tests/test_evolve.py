@@ -108,6 +108,23 @@ def test_generations_are_reported_and_capped(tilted_l):
 
 
 
+def test_restarts_keep_the_fittest_run(tilted_l):
+    """The first of several runs draws what a single run draws; the result kept is never less fit
+    than it, and more runs cost more generations."""
+    _, _, whole = tilted_l
+    config = EvolveConfig(max_iterations=8, stall_iterations=100, population=12)
+    fitness = ClusterFitness(whole, config, np.random.default_rng(3))  # the sample evolve_cluster draws first
+
+    def score(cands):
+        return fitness(tuple(tuple(sorted(zip(c.plane_ids, c.signs))) for c in cands))
+
+    one = evolve_cluster(whole, dataclasses.replace(config, restarts=1), np.random.default_rng(3))
+    bars = Bars()
+    three = evolve_cluster(whole, dataclasses.replace(config, restarts=3), np.random.default_rng(3), progress=bars)
+    assert score(three) >= score(one) - 1e-12
+    assert max(d for d, _, _ in bars.calls) == 24 and len(bars.calls) == 25
+
+
 def test_a_spent_deadline_stops_the_generations_and_returns_the_best_so_far(tilted_l):
     _, _, whole = tilted_l
     bars = Bars()
