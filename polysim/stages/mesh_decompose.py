@@ -218,8 +218,10 @@ class _Decomposer:
         coarse[::2, ::2, ::2] = True
         dist = solid.outside_distance.reshape(-1)
         far = np.flatnonzero((dist > solid.spacing + 0.25 * self.tol) & coarse.reshape(-1))
-        self.far = np.zeros(solid.inside.shape, dtype=np.float32)  # distance to the solid at those cells, else 0
-        self.far.reshape(-1)[far] = dist[far]
+        # farthest first (ties in grid order), so the first cell a hull holds is its over-reach
+        order = np.argsort(-dist[far], kind="stable")
+        self.far_index = np.column_stack(np.unravel_index(far[order], solid.inside.shape)).astype(np.int32)
+        self.far_dist = dist[far[order]]
         # closed meshes: their volume is what fidelity measures, so a part's gap counts too
         self.gap_share = config.gap_share if solid.info.get("watertight") else None
         self.point_area = float(solid.info.get("area", 0.0)) / max(len(solid.surface), 1)
@@ -233,8 +235,12 @@ class _Decomposer:
         if not len(piece.surface):
             return 0.0
         surface = piece.surface[::stride][piece.boundary[::stride]]
-        depth = -(surface @ planes[:, :3].T - planes[:, 3]).max(axis=1) - FIT_SLACK * self.tol
-        return float(np.clip(depth, 0.0, None).sum()) * self.point_area * stride
+        return self.gap_depth(-(surface @ planes[:, :3].T - planes[:, 3]).max(axis=1)) * self.point_area * stride
+
+    def gap_depth(self, inner: np.ndarray) -> float:
+        """Summed depth of boundary points beyond the hull fit's slack (``inner``: their depths
+        inside the hull, input units)."""
+        return float(np.clip(inner - FIT_SLACK * self.tol, 0.0, None).sum())
 
     def badness(self, hull: Hull) -> float:
         """How far a part is from acceptable: over 1 when its error exceeds the tolerance or its
@@ -272,19 +278,7 @@ class _Decomposer:
         # the far cells are sorted farthest first, so the first chunk with a hit holds the maximum
         over, worst = 0.0, None
         if not self.planar:  # exact: a polyhedral piece's hull covers empty space only where its boundary dips
-            first = np.clip(np.ceil((lo - s.origin) / s.spacing), 0, self.shape).astype(np.int64)
-            last = np.clip(np.floor((hi - s.origin) / s.spacing) + 1, 0, self.shape).astype(np.int64)
-            box = self.far[first[0]:last[0], first[1]:last[1], first[2]:last[2]]
-            index = np.argwhere(box > 0.0)
-            dist = box[tuple(index.T)]
-            order = np.argsort(-dist, kind="stable")
-            index, dist = index[order] + first, dist[order]
-            for start in range(0, len(index), 4096):
-                cen = s.cell_centres(index[start:start + 4096])
-                hit = (cen @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
-                if hit.any():
-                    over, worst = float(dist[start + np.argmax(hit)]) - s.spacing, cen[np.argmax(hit)]
-                    break
+            over, worst = self.over_reach(planes, lo, hi)
         # under-reach: the piece's surface points outside the hull
         worst = None if over == 0.0 else worst
         under = depth = 0.0
@@ -298,6 +292,25 @@ class _Decomposer:
             if inner.max() > max(over, under):
                 depth, worst = float(inner.max()), surface[int(np.argmax(inner))]
         return max(over, under, depth), worst
+
+    def over_reach(self, planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   beyond: float = 0.0) -> tuple[float, np.ndarray | None]:
+        """(distance, where) of the farthest far cell inside the hull (``planes``, bounding box
+        ``lo``-``hi``) less a cell's slack, (0, None) when it holds none; only cells whose
+        over-reach exceeds ``beyond`` are looked at (a screen needs no smaller answer)."""
+        s = self.solid
+        count = int(np.searchsorted(-self.far_dist, -(beyond + s.spacing), side="left"))
+        first = np.ceil((lo - s.origin) / s.spacing)
+        last = np.floor((hi - s.origin) / s.spacing)
+        index = self.far_index[:count]
+        inbox = np.flatnonzero(np.all((index >= first) & (index <= last), axis=1))
+        for start in range(0, len(inbox), 4096):
+            rows = inbox[start:start + 4096]
+            cen = s.cell_centres(index[rows])
+            hit = (cen @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
+            if hit.any():
+                return float(self.far_dist[rows[np.argmax(hit)]]) - s.spacing, cen[np.argmax(hit)]
+        return 0.0, None
 
     def _surface_side(self, surface: np.ndarray, outward: np.ndarray, normal: np.ndarray, offset: float):
         """(n,) signed side of surface points; points on the plane go to the side their solid is on."""
@@ -436,25 +449,33 @@ class _Decomposer:
             if np.any(box[i][0] > box[j][1] + gap) or np.any(box[j][0] > box[i][1] + gap):
                 return
             a, b = alive[i], alive[j]
+            # screened on the hull of the two parts' vertices and a subsample; exact once merged.
+            # The full hull of those first: the fitted one lies within a tenth of the tolerance of
+            # it, so a full hull far over the tolerance cannot pass. The cheap tests (surface
+            # points) go before the grid's
+            stride = max(1, (len(a.surface) + len(b.surface)) // self.config.score_points)
+            skip = (-len(a.surface)) % stride  # b's rows of the joint's every stride-th
+            surface = np.vstack([a.surface[::stride], b.surface[skip::stride]])
+            boundary = np.concatenate([a.boundary[::stride], b.boundary[skip::stride]])
+            points = np.vstack([a.hull.vertices, b.hull.vertices])
+            try:
+                full = ConvexHull(points)
+            except QhullError:
+                return
+            planes = np.column_stack([full.equations[:, :3], -full.equations[:, 3]])
+            limit = 1.25 * self.tol
+            miss = (surface @ planes[:, :3].T - planes[:, 3]).max(axis=1)  # > 0: outside the hull
+            if len(miss) and (miss.max() > limit or np.where(boundary, -miss, 0.0).max() > limit):
+                return
+            if (self.gap_share is not None
+                    and self.gap_depth(-miss[boundary]) * self.point_area * stride > 1.25 * self.gap_share * full.volume):
+                return
+            if not self.planar and self.over_reach(planes, points.min(axis=0), points.max(axis=0), limit)[0] > limit:
+                return
             joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
                            np.concatenate([a.boundary, b.boundary]),
                            np.vstack([a.section, b.section]),
                            np.vstack([a.cells, b.cells]))
-            # screened on the hull of the two parts' vertices and a subsample; exact once merged.
-            # The full hull of those first: the fitted one lies within a tenth of the tolerance of
-            # it, so a full hull far over the tolerance cannot pass
-            stride = max(1, len(joint.surface) // self.config.score_points)
-            points = np.vstack([a.hull.vertices, b.hull.vertices])
-            try:
-                full = ConvexHull(points).equations
-            except QhullError:
-                return
-            full = np.column_stack([full[:, :3], -full[:, 3]])
-            if self.error(joint, full, points.min(axis=0), points.max(axis=0), stride)[0] > 1.25 * self.tol:
-                return
-            if (self.gap_share is not None
-                    and self.gap_volume(joint, full, stride) > 1.25 * self.gap_share * ConvexHull(points).volume):
-                return
             joint.hull = self.hull_of(joint, points, stride)
             if self.badness(joint.hull) <= 1.0:
                 joints[(i, j)] = joint
