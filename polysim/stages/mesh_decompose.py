@@ -438,21 +438,20 @@ class _Decomposer:
                                      "budget_bound_hulls": budget_bound, "parts": len(hulls)})
 
     def merge(self, pieces: list[_Piece]) -> list[_Piece]:
-        """Greedily merge touching pieces whose joint hull stays within the tolerance (the pair
-        with the smallest joint error first)."""
+        """Greedily merge touching pieces whose joint hull stays within the tolerance: pairs are
+        ranked by the badness of the hull of their two parts' vertices (judged on a surface
+        subsample), and the best pair's part is fitted and judged in full only when it is taken."""
         gap = 2.0 * self.solid.spacing
         alive = dict(enumerate(pieces))
         box = {k: (p.hull.vertices.min(0), p.hull.vertices.max(0)) for k, p in alive.items()}
-        joints: dict[tuple[int, int], _Piece] = {}
+        ranked: list[tuple[float, int, int]] = []  # (screen badness, i, j), a heap
 
         def consider(i: int, j: int) -> None:
             if np.any(box[i][0] > box[j][1] + gap) or np.any(box[j][0] > box[i][1] + gap):
                 return
             a, b = alive[i], alive[j]
-            # screened on the hull of the two parts' vertices and a subsample; exact once merged.
-            # The full hull of those first: the fitted one lies within a tenth of the tolerance of
-            # it, so a full hull far over the tolerance cannot pass. The cheap tests (surface
-            # points) go before the grid's
+            # the fitted part lies within a tenth of the tolerance of the full hull, so a full
+            # hull far over the tolerance cannot pass; the surface tests go before the grid's
             stride = max(1, (len(a.surface) + len(b.surface)) // self.config.score_points)
             skip = (-len(a.surface)) % stride  # b's rows of the joint's every stride-th
             surface = np.vstack([a.surface[::stride], b.surface[skip::stride]])
@@ -463,31 +462,36 @@ class _Decomposer:
             except QhullError:
                 return
             planes = np.column_stack([full.equations[:, :3], -full.equations[:, 3]])
-            limit = 1.25 * self.tol
+            limit = 1.25
             miss = (surface @ planes[:, :3].T - planes[:, 3]).max(axis=1)  # > 0: outside the hull
-            if len(miss) and (miss.max() > limit or np.where(boundary, -miss, 0.0).max() > limit):
+            bad = max(float(miss.max()), float(np.where(boundary, -miss, 0.0).max()), 0.0) / self.tol if len(miss) else 0.0
+            if bad > limit:
                 return
-            if (self.gap_share is not None
-                    and self.gap_depth(-miss[boundary]) * self.point_area * stride > 1.25 * self.gap_share * full.volume):
-                return
-            if not self.planar and self.over_reach(planes, points.min(axis=0), points.max(axis=0), limit)[0] > limit:
-                return
-            joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
-                           np.concatenate([a.boundary, b.boundary]),
-                           np.vstack([a.section, b.section]),
-                           np.vstack([a.cells, b.cells]))
-            joint.hull = self.hull_of(joint, points, stride)
-            if self.badness(joint.hull) <= 1.0:
-                joints[(i, j)] = joint
+            if self.gap_share is not None:
+                gap_volume = self.gap_depth(-miss[boundary]) * self.point_area * stride
+                bad = max(bad, gap_volume / (self.gap_share * max(full.volume, 1e-300)))
+                if bad > limit:
+                    return
+            if not self.planar:
+                bad = max(bad, self.over_reach(planes, points.min(axis=0), points.max(axis=0), bad * self.tol)[0] / self.tol)
+                if bad > limit:
+                    return
+            heapq.heappush(ranked, (bad, i, j))
 
         keys = sorted(alive)
         for x, i in enumerate(keys):
             for j in keys[x + 1:]:
                 consider(i, j)
         next_key = len(pieces)
-        while joints and not expired(self.deadline):
-            (i, j), joint = min(joints.items(), key=lambda kv: (self.badness(kv[1].hull), kv[0]))
-            joints = {k: v for k, v in joints.items() if not set(k) & {i, j}}
+        while ranked and not expired(self.deadline):
+            _, i, j = heapq.heappop(ranked)
+            if i not in alive or j not in alive:
+                continue
+            a, b = alive[i], alive[j]
+            joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
+                           np.concatenate([a.boundary, b.boundary]),
+                           np.vstack([a.section, b.section]),
+                           np.vstack([a.cells, b.cells]))
             joint.hull = self.hull_of(joint)
             if self.badness(joint.hull) > 1.0:  # the screen was optimistic: keep the two parts
                 continue
