@@ -36,7 +36,7 @@ from polysim.solvers.problem import PolytopeCandidate, build_problems, object_ta
 from polysim.stages.cloud_solid import cloud_solid, misfit
 from polysim.stages.clustering import Clusters, cluster
 from polysim.stages.filter import filter_candidates
-from polysim.stages.mesh_decompose import decompose, inside_fraction
+from polysim.stages.mesh_decompose import decompose, inside_fractions
 from polysim.stages.open_scan import closed_cloud, enclosed, extract_closed_planes, find_open_sides, with_assumed
 from polysim.stages.planes import Planes, extract_planes
 from polysim.stages.structure import structure
@@ -360,7 +360,7 @@ def _curved_parts(cloud: PointCloud, planes: Planes, parts: list[Part], config: 
     if before <= CURVED_MISFIT:  # the finer solid is the judge: within it, the planes' parts stand
         return None, None, info
     hulls = decompose(solid, config.mesh, deadline).hulls
-    fitted = [Part(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(hulls)]
+    fitted = [Part(h.planes, h.vertices, h.faces, f, i) for i, (h, f) in enumerate(zip(hulls, inside_fractions(solid, hulls)))]
     fitted_meshes = [p.mesh() for p in fitted]
     info["misfit_solid"] = after = misfit(fitted_meshes, solid, tolerance) if fitted else 1.0
     if after >= before:
@@ -392,17 +392,22 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
         deadline.absorb(search)
     if not result.hulls:
         raise PolysimError(f"{path}: no convex part fits the mesh")
-    parts = [(h.planes, h.vertices, h.faces, inside_fraction(solid, h), i) for i, h in enumerate(result.hulls)]
+    parts = [(h.planes, h.vertices, h.faces, f, i) for i, (h, f) in enumerate(zip(result.hulls, inside_fractions(solid, result.hulls)))]
     # the input the parts answer to is the solid's boundary: samples of faces inside it (a visual
     # mesh's internal walls, overlapping bodies) are covered by the parts, not on their surface
     on = solid.boundary if solid.boundary.any() else np.ones(len(solid.surface), dtype=bool)
     cloud = PointCloud(solid.surface[on], solid.surface_normals[on], name=solid.name,
                        meta={"source": "mesh", "mesh_vertices": solid.vertices, "mesh_faces": solid.faces})
-    target = solid_target(solid.inside, solid.origin, solid.spacing)
+    judged, grid, spacing = cloud, solid.inside, solid.spacing
+    if deadline.hit or deadline.expired():  # past the limit: an even subsample and every other cell (its cost grows with both)
+        stride = -(-len(cloud) // FIDELITY_POINTS_AT_LIMIT)
+        judged = cloud.subset(np.arange(0, len(cloud), stride))
+        grid, spacing = solid.inside[::2, ::2, ::2], 2.0 * solid.spacing
+    target = solid_target(grid, solid.origin, spacing)
     with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid; the
         # fit band is the tolerance the user asked for, as a cloud's is its noise (limits grow with it)
-        fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], cloud,
-                           target=(target, float(settings.tolerance) * float(cloud.diagonal)), mesh_inside=solid.inside)
+        fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], judged,
+                           target=(target, float(settings.tolerance) * float(cloud.diagonal)), mesh_inside=grid)
     planes = Planes(np.asarray(solid.planes), np.full(len(cloud), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
     scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}

@@ -362,9 +362,13 @@ class _Decomposer:
         return out
 
     def split(self, piece: _Piece) -> tuple[_Piece, _Piece] | None:
+        """The piece's best cut into two, None when no cut divides it or the deadline passes
+        while the cuts are scored (one reading per cut)."""
         stride = max(1, len(piece.surface) // self.config.score_points)
         best = None
         for normal, offset in self.candidates(piece):
+            if expired(self.deadline):
+                return None
             sides, s_cen = self._side_points(piece, normal, offset, stride)
             n_below = np.count_nonzero(s_cen < 0)
             if (not self.planar and (n_below == 0 or n_below == len(s_cen))) or min(len(sides[0]), len(sides[1])) < 4:
@@ -411,6 +415,10 @@ class _Decomposer:
                 break
             heapq.heappop(heap)
             pair = self.split(piece) if len(piece.cells) >= 16 or (self.planar and len(piece.surface) >= 16) else None
+            if pair is None and expired(self.deadline):  # cut short while scoring cuts: the piece stays whole
+                done.append(piece)
+                bound = "time_limit"
+                break
             if pair is None:
                 done.append(piece)
                 continue
@@ -480,6 +488,8 @@ class _Decomposer:
 
         keys = sorted(alive)
         for x, i in enumerate(keys):
+            if expired(self.deadline):  # no pair is taken past it
+                return pieces
             for j in keys[x + 1:]:
                 consider(i, j)
         next_key = len(pieces)
@@ -505,19 +515,22 @@ class _Decomposer:
         return [alive[k] for k in sorted(alive)]
 
 
-def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
-    """Fraction of ``hull``'s volume inside the solid: the solid's cells inside the hull over the
+def inside_fractions(solid: MeshSolid, hulls: list[Hull]) -> list[float]:
+    """Fraction of each hull's volume inside the solid: the solid's cells inside the hull over the
     hull's volume in cells (1 for a hull thinner than a cell)."""
     cells = np.argwhere(solid.inside)
-    lo = np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing)
-    hi = np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing)
-    cells = cells[np.all((cells >= lo) & (cells <= hi), axis=1)]
-    count = 0
-    for start in range(0, len(cells), 65536):  # blocks bound memory
-        cen = solid.cell_centres(cells[start:start + 65536])
-        count += int(np.count_nonzero((cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0))
-    cells_in_hull = hull.volume / solid.spacing**3
-    return 1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull))
+    out = []
+    for hull in hulls:
+        lo = np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing)
+        hi = np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing)
+        near = cells[np.all((cells >= lo) & (cells <= hi), axis=1)]
+        count = 0
+        for start in range(0, len(near), 65536):  # blocks bound memory
+            cen = solid.cell_centres(near[start:start + 65536])
+            count += int(np.count_nonzero((cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0))
+        cells_in_hull = hull.volume / solid.spacing**3
+        out.append(1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull)))
+    return out
 
 
 def decompose(solid: MeshSolid, config: DecomposeConfig | None = None,
