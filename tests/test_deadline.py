@@ -260,3 +260,69 @@ def test_mesh_decomposition_stops_splitting_at_the_deadline(tmp_path, monkeypatc
     result = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
     assert result.info["time_limit_reached"] and result.info["mesh"]["bound"][0] == "time_limit"
     assert len(result.polytopes) < len(free.hulls)
+
+
+def test_mesh_split_stops_between_scored_cuts_at_the_deadline(tmp_path):
+    """The split of a large piece reads the deadline once per cut it scores, so a limit that runs
+    out in the middle of the first split ends the run there: the piece stays whole."""
+    import trimesh
+
+    from polysim.io.mesh_solid import load_mesh_solid
+    from polysim.stages.mesh_decompose import DecomposeConfig, _Decomposer, decompose
+
+    path = tmp_path / "torus.obj"
+    trimesh.creation.torus(1.0, 0.3, major_sections=24, minor_sections=12).export(path)
+    solid = load_mesh_solid(path)
+    whole = Ticks()
+    decompose(solid, deadline=Deadline(1e9, whole))  # never runs out: every reading of a full run
+    clock = Ticks()
+    cut = decompose(solid, deadline=Deadline(5.0, clock))  # creation, the loop's check, then four cuts scored
+    root = _Decomposer(solid, DecomposeConfig())
+    assert len(root.candidates(root_piece(root))) > 6  # the limit passed with cuts still to score
+    assert len(cut.hulls) == 1 and cut.info["bound"][0] == "time_limit"
+    assert clock.reads <= 8 < whole.reads  # and the two checks after the split and before the merge
+
+
+def root_piece(decomposer):
+    """The whole solid as one piece, its hull fitted (as the decomposition starts)."""
+    from polysim.stages.mesh_decompose import _Piece
+
+    s = decomposer.solid
+    piece = _Piece(s.surface, s.surface_normals, s.boundary, np.zeros((0, 3)),
+                   decomposer.centres(np.flatnonzero(decomposer.inside_flat)))
+    piece.hull = decomposer.hull_of(piece)
+    return piece
+
+
+def test_mesh_fidelity_past_the_limit_is_judged_on_a_subsample_and_a_coarser_grid(tmp_path, monkeypatch):
+    """Past the limit the mesh's fidelity is measured on an even subsample of its surface points
+    and every other cell of its solid (the cloud path's subsample, for the same reason), and the
+    result repeats."""
+    import trimesh
+
+    path = tmp_path / "torus.obj"
+    trimesh.creation.torus(1.0, 0.3, major_sections=24, minor_sections=12).export(path)
+    stamps = [0.0]
+    monkeypatch.setattr(pipeline, "Deadline", functools.partial(Deadline, clock=lambda: stamps[0]))
+    monkeypatch.setattr(pipeline, "FIDELITY_POINTS_AT_LIMIT", 500)
+    decompose, measure = pipeline.decompose, pipeline.measure
+    seen = {}
+
+    def late_decompose(solid, config, deadline):
+        seen["cells"] = solid.inside.shape
+        stamps[0] = 1e3  # the decomposition runs past every limit
+        return decompose(solid, config, deadline)
+
+    def measure_spy(parts, judged, **kwargs):
+        seen["judged"], seen["grid"] = len(judged), np.shape(kwargs["mesh_inside"])
+        return measure(parts, judged, **kwargs)
+
+    monkeypatch.setattr(pipeline, "decompose", late_decompose)
+    monkeypatch.setattr(pipeline, "measure", measure_spy)
+    result = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
+    assert result.info["time_limit_reached"] and len(result.cloud) > 1000
+    assert 250 < seen["judged"] <= 500 and result.fidelity.points == seen["judged"]
+    assert seen["grid"] == tuple(-(-n // 2) for n in seen["cells"])
+    stamps[0] = 0.0
+    again = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
+    assert again.fidelity.to_dict() == result.fidelity.to_dict()

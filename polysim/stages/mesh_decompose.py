@@ -515,19 +515,33 @@ class _Decomposer:
         return [alive[k] for k in sorted(alive)]
 
 
-def inside_fractions(solid: MeshSolid, hulls: list[Hull]) -> list[float]:
+def inside_fractions(solid: MeshSolid, hulls: list[Hull], block: int = 4) -> list[float]:
     """Fraction of each hull's volume inside the solid: the solid's cells inside the hull over the
-    hull's volume in cells (1 for a hull thinner than a cell)."""
+    hull's volume in cells (1 for a hull thinner than a cell). Cells are grouped in blocks of
+    ``block`` cells a side: a block whose bounding sphere lies inside (outside) the hull counts
+    whole (not at all), only the cells of the blocks it crosses are tested one by one."""
     cells = np.argwhere(solid.inside)
+    key = cells // block
+    order = np.lexsort(key.T[::-1])
+    cells, key = cells[order], key[order]
+    starts = np.flatnonzero(np.concatenate([[True], np.any(key[1:] != key[:-1], axis=1)]))
+    counts = np.diff(np.append(starts, len(cells)))
+    blocks = key[starts]
+    centre = solid.origin + (blocks * block + 0.5 * (block - 1)) * solid.spacing
+    radius = 0.5 * np.sqrt(3.0) * (block - 1) * solid.spacing
     out = []
     for hull in hulls:
-        lo = np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing)
-        hi = np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing)
-        near = cells[np.all((cells >= lo) & (cells <= hi), axis=1)]
-        count = 0
-        for start in range(0, len(near), 65536):  # blocks bound memory
-            cen = solid.cell_centres(near[start:start + 65536])
-            count += int(np.count_nonzero((cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0))
+        n, d = hull.planes[:, :3], hull.planes[:, 3]
+        lo = (hull.vertices.min(axis=0) - solid.origin) / solid.spacing
+        hi = (hull.vertices.max(axis=0) - solid.origin) / solid.spacing
+        near = np.flatnonzero(np.all((blocks * block <= hi + 1) & (blocks * block + block >= lo - 1), axis=1))
+        value = (centre[near] @ n.T - d).max(axis=1)
+        count = int(counts[near[value <= -radius]].sum())
+        cross = near[np.abs(value) < radius]
+        rows = np.concatenate([np.arange(starts[b], starts[b] + counts[b]) for b in cross]) if len(cross) else np.zeros(0, int)
+        for first in range(0, len(rows), 65536):  # blocks bound memory
+            cen = solid.cell_centres(cells[rows[first:first + 65536]])
+            count += int(np.count_nonzero((cen @ n.T - d).max(axis=1) <= 0.0))
         cells_in_hull = hull.volume / solid.spacing**3
         out.append(1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull)))
     return out
