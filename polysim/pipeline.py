@@ -19,7 +19,7 @@ import numpy as np
 import trimesh
 
 from polysim import io
-from polysim.checks.fidelity import Fidelity, distance_to_union, measure
+from polysim.checks.fidelity import Fidelity, FidelityThresholds, distance_to_union, measure
 from polysim.config import Config
 from polysim.errors import PolysimError, require_number
 from polysim.geometry.box import close_open_sides
@@ -50,6 +50,8 @@ CLUSTERING_SHARE = 0.5
 #: Under a time limit the polytope search may spend this share of what is left, so the filter and
 #: the fidelity measure after it end within the limit too.
 SEARCH_SHARE = 0.75
+#: The mesh decomposition's share: its parts' fidelity after it costs more per part than a cloud's.
+MESH_SEARCH_SHARE = 0.6
 #: A run past its time limit measures fidelity on this many of its points (a seeded subsample).
 FIDELITY_POINTS_AT_LIMIT = 10_000
 
@@ -387,7 +389,7 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
         return None
     deadline = Deadline(config.time_limit)  # as for a cloud: the budget runs from the loaded input on
     with progress.stage("decompose"):
-        search = deadline.portion(SEARCH_SHARE)
+        search = deadline.portion(MESH_SEARCH_SHARE)
         result = decompose(solid, settings, search)
         deadline.absorb(search)
     if not result.hulls:
@@ -398,15 +400,16 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
     on = solid.boundary if solid.boundary.any() else np.ones(len(solid.surface), dtype=bool)
     cloud = PointCloud(solid.surface[on], solid.surface_normals[on], name=solid.name,
                        meta={"source": "mesh", "mesh_vertices": solid.vertices, "mesh_faces": solid.faces})
-    judged, grid, spacing = cloud, solid.inside, solid.spacing
-    if deadline.hit or deadline.expired():  # past the limit: an even subsample and every other cell (its cost grows with both)
+    judged, grid, spacing, thresholds = cloud, solid.inside, solid.spacing, FidelityThresholds()
+    if deadline.hit or deadline.expired():  # past the limit: subsamples of the points, the parts' surface and the cells
         stride = -(-len(cloud) // FIDELITY_POINTS_AT_LIMIT)
         judged = cloud.subset(np.arange(0, len(cloud), stride))
         grid, spacing = solid.inside[::2, ::2, ::2], 2.0 * solid.spacing
+        thresholds = dataclasses.replace(thresholds, surface_samples=min(thresholds.surface_samples, FIDELITY_POINTS_AT_LIMIT))
     target = solid_target(grid, solid.origin, spacing)
     with progress.stage("fidelity"):  # the checks' measures, against the mesh's surface and solid; the
         # fit band is the tolerance the user asked for, as a cloud's is its noise (limits grow with it)
-        fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], judged,
+        fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], judged, thresholds,
                            target=(target, float(settings.tolerance) * float(cloud.diagonal)), mesh_inside=grid)
     planes = Planes(np.asarray(solid.planes), np.full(len(cloud), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")

@@ -295,9 +295,9 @@ def root_piece(decomposer):
 
 
 def test_mesh_fidelity_past_the_limit_is_judged_on_a_subsample_and_a_coarser_grid(tmp_path, monkeypatch):
-    """Past the limit the mesh's fidelity is measured on an even subsample of its surface points
-    and every other cell of its solid (the cloud path's subsample, for the same reason), and the
-    result repeats."""
+    """Past the limit the mesh's fidelity is measured on an even subsample of its surface points,
+    as many samples of the parts' surface and every other cell of its solid (the cloud path's
+    subsample, for the same reason), and the result repeats."""
     import trimesh
 
     path = tmp_path / "torus.obj"
@@ -309,19 +309,20 @@ def test_mesh_fidelity_past_the_limit_is_judged_on_a_subsample_and_a_coarser_gri
     seen = {}
 
     def late_decompose(solid, config, deadline):
-        seen["cells"] = solid.inside.shape
+        seen["cells"], seen["search"] = solid.inside.shape, deadline.seconds
         stamps[0] = 1e3  # the decomposition runs past every limit
         return decompose(solid, config, deadline)
 
-    def measure_spy(parts, judged, **kwargs):
-        seen["judged"], seen["grid"] = len(judged), np.shape(kwargs["mesh_inside"])
-        return measure(parts, judged, **kwargs)
+    def measure_spy(parts, judged, thresholds, **kwargs):
+        seen["judged"], seen["grid"], seen["samples"] = len(judged), np.shape(kwargs["mesh_inside"]), thresholds.surface_samples
+        return measure(parts, judged, thresholds, **kwargs)
 
     monkeypatch.setattr(pipeline, "decompose", late_decompose)
     monkeypatch.setattr(pipeline, "measure", measure_spy)
     result = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
+    assert seen["search"] == pytest.approx(pipeline.MESH_SEARCH_SHARE * 5.0)
     assert result.info["time_limit_reached"] and len(result.cloud) > 1000
-    assert 250 < seen["judged"] <= 500 and result.fidelity.points == seen["judged"]
+    assert 250 < seen["judged"] <= 500 and result.fidelity.points == seen["judged"] and seen["samples"] == 500
     assert seen["grid"] == tuple(-(-n // 2) for n in seen["cells"])
     stamps[0] = 0.0
     again = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
