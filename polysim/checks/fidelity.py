@@ -194,7 +194,7 @@ def part_inside(part: trimesh.Trimesh, queries: np.ndarray) -> np.ndarray:
     out = np.empty(len(queries), dtype=bool)
     for start in range(0, len(queries), 65536):  # blocks bound memory
         block = np.asarray(queries[start:start + 65536], np.float64)
-        out[start:start + 65536] = (block @ normal.T - offset).max(axis=1) <= 0.0
+        out[start:start + 65536] = (block @ normal.T <= offset).all(axis=1)  # the same test as max(value - offset) <= 0, cheaper
     return out
 
 

@@ -307,7 +307,7 @@ class _Decomposer:
         for start in range(0, len(inbox), 4096):
             rows = inbox[start:start + 4096]
             cen = s.cell_centres(index[rows])
-            hit = (cen @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
+            hit = (cen @ planes[:, :3].T <= planes[:, 3]).all(axis=1)
             if hit.any():
                 return float(self.far_dist[rows[np.argmax(hit)]]) - s.spacing, cen[np.argmax(hit)]
         return 0.0, None
@@ -541,7 +541,7 @@ def inside_fractions(solid: MeshSolid, hulls: list[Hull], block: int = 4) -> lis
         rows = np.concatenate([np.arange(starts[b], starts[b] + counts[b]) for b in cross]) if len(cross) else np.zeros(0, int)
         for first in range(0, len(rows), 65536):  # blocks bound memory
             cen = solid.cell_centres(cells[rows[first:first + 65536]])
-            count += int(np.count_nonzero((cen @ n.T - d).max(axis=1) <= 0.0))
+            count += int(np.count_nonzero((cen @ n.T <= d).all(axis=1)))
         cells_in_hull = hull.volume / solid.spacing**3
         out.append(1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull)))
     return out
