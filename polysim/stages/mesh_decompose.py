@@ -30,6 +30,9 @@ from polysim.util.deadline import Deadline, expired
 ON_PLANE = 1e-6
 #: Points may lie this far (fraction of the tolerance) outside a fitted hull (``fit_hull``'s stop).
 FIT_SLACK = 0.1
+#: The merge fits pairs in screen order until the best fitted pair's badness is this much below the
+#: next pair's screen (a fitted joint hull may rank up to about this much better than its screen).
+RANK_SLACK = 0.1
 #: Physics engines' limit on triangles per convex hull (PhysX); 2·V − 4 triangles for V vertices.
 MAX_HULL_FACES = 255
 
@@ -445,10 +448,18 @@ class _Decomposer:
         return Decomposition(hulls, {"bound": bounds, "error": error, "budget_cost": budget,
                                      "budget_bound_hulls": budget_bound, "parts": len(hulls)})
 
+    @staticmethod
+    def _joint(a: _Piece, b: _Piece) -> _Piece:
+        """The union of two pieces (its hull not yet fitted)."""
+        return _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
+                      np.concatenate([a.boundary, b.boundary]), np.vstack([a.section, b.section]),
+                      np.vstack([a.cells, b.cells]))
+
     def merge(self, pieces: list[_Piece]) -> list[_Piece]:
-        """Greedily merge touching pieces whose joint hull stays within the tolerance: pairs are
-        ranked by the badness of the hull of their two parts' vertices (judged on a surface
-        subsample), and the best pair's part is fitted and judged in full only when it is taken."""
+        """Greedily merge touching pieces whose joint hull stays within the tolerance, the pair with
+        the least badness first: pairs are screened by the hull of their two parts' vertices
+        (judged on a surface subsample) and fitted in screen order only as far as the choice of
+        the best needs; the pair taken is fitted and judged in full."""
         gap = 2.0 * self.solid.spacing
         alive = dict(enumerate(pieces))
         box = {k: (p.hull.vertices.min(0), p.hull.vertices.max(0)) for k, p in alive.items()}
@@ -493,17 +504,30 @@ class _Decomposer:
             for j in keys[x + 1:]:
                 consider(i, j)
         next_key = len(pieces)
-        while ranked and not expired(self.deadline):
-            _, i, j = heapq.heappop(ranked)
-            if i not in alive or j not in alive:
-                continue
-            a, b = alive[i], alive[j]
-            joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
-                           np.concatenate([a.boundary, b.boundary]),
-                           np.vstack([a.section, b.section]),
-                           np.vstack([a.cells, b.cells]))
+        fitted: list[tuple[float, int, int, _Piece]] = []  # (badness of the fitted joint on the subsample, i, j, joint)
+        while not expired(self.deadline):
+            # fit pairs in screen order until the best fitted one ranks before every pair not yet fitted
+            while True:
+                while fitted and not (fitted[0][1] in alive and fitted[0][2] in alive):
+                    heapq.heappop(fitted)
+                if not ranked or (fitted and fitted[0][0] + RANK_SLACK <= ranked[0][0]):
+                    break
+                _, i, j = heapq.heappop(ranked)
+                if i in alive and j in alive:
+                    joint = self._joint(alive[i], alive[j])
+                    stride = max(1, len(joint.surface) // self.config.score_points)
+                    joint.hull = self.hull_of(joint, np.vstack([alive[i].hull.vertices, alive[j].hull.vertices]), stride)
+                    if self.badness(joint.hull) <= 1.0:
+                        heapq.heappush(fitted, (self.badness(joint.hull), i, j, joint))
+            if not fitted:
+                break
+            _, i, j, joint = heapq.heappop(fitted)
             joint.hull = self.hull_of(joint)
             if self.badness(joint.hull) > 1.0:  # the screen was optimistic: keep the two parts
+                fitted = [e for e in fitted if not {e[1], e[2]} & {i, j}]  # nor do they merge with the others
+                ranked = [e for e in ranked if not {e[1], e[2]} & {i, j}]
+                heapq.heapify(fitted)
+                heapq.heapify(ranked)
                 continue
             del alive[i], alive[j]
             alive[next_key] = joint
