@@ -101,11 +101,28 @@ def test_a_convex_cluster_is_accepted_without_search():
 def test_generations_are_reported_and_capped(tilted_l):
     _, _, whole = tilted_l
     bars = Bars()
-    config = EvolveConfig(max_iterations=5, stall_iterations=100)
+    config = EvolveConfig(max_iterations=5, stall_iterations=100, restarts=2)
     evolve_cluster(whole, config, np.random.default_rng(0), progress=bars)
-    assert [d for d, _, _ in bars.calls] == [0, 1, 2, 3, 4, 5]
-    assert all(t == 5 and lab == "object" for _, t, lab in bars.calls)
+    assert [d for d, _, _ in bars.calls] == list(range(11))  # both runs' generations on one bar
+    assert all(t == 10 and lab == "object" for _, t, lab in bars.calls)
 
+
+
+def test_restarts_keep_the_fittest_run(tilted_l):
+    """The first of several runs draws what a single run draws; the result kept is never less fit
+    than it, and more runs cost more generations."""
+    _, _, whole = tilted_l
+    config = EvolveConfig(max_iterations=8, stall_iterations=100, population=12)
+    fitness = ClusterFitness(whole, config, np.random.default_rng(3))  # the sample evolve_cluster draws first
+
+    def score(cands):
+        return fitness(tuple(tuple(sorted(zip(c.plane_ids, c.signs))) for c in cands))
+
+    one = evolve_cluster(whole, dataclasses.replace(config, restarts=1), np.random.default_rng(3))
+    bars = Bars()
+    three = evolve_cluster(whole, dataclasses.replace(config, restarts=3), np.random.default_rng(3), progress=bars)
+    assert score(three) >= score(one) - 1e-12
+    assert max(d for d, _, _ in bars.calls) == 24 and len(bars.calls) == 25
 
 
 def test_a_spent_deadline_stops_the_generations_and_returns_the_best_so_far(tilted_l):
@@ -115,7 +132,7 @@ def test_a_spent_deadline_stops_the_generations_and_returns_the_best_so_far(tilt
     spent = Deadline(1e-9)
     cands = evolve_cluster(whole, config, np.random.default_rng(0), progress=bars, deadline=spent)
     assert spent.hit and len(cands) >= 1  # the initial population's best, unpolished
-    assert [d for d, _, _ in bars.calls] == [50]  # no generation ran, the bar is closed
+    assert [d for d, _, _ in bars.calls] == [config.restarts * 50]  # no generation ran, the bar is closed
     unlimited = Deadline(None)
     runs = [evolve_cluster(whole, config, np.random.default_rng(0), deadline=d) for d in (None, unlimited)]
     assert not unlimited.hit
