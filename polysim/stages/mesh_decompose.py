@@ -30,6 +30,9 @@ from polysim.util.deadline import Deadline, expired
 ON_PLANE = 1e-6
 #: Points may lie this far (fraction of the tolerance) outside a fitted hull (``fit_hull``'s stop).
 FIT_SLACK = 0.1
+#: The merge fits pairs in screen order until the best fitted pair's badness is this much below the
+#: next pair's screen (a fitted joint hull may rank up to about this much better than its screen).
+RANK_SLACK = 0.1
 #: Physics engines' limit on triangles per convex hull (PhysX); 2·V − 4 triangles for V vertices.
 MAX_HULL_FACES = 255
 
@@ -218,8 +221,10 @@ class _Decomposer:
         coarse[::2, ::2, ::2] = True
         dist = solid.outside_distance.reshape(-1)
         far = np.flatnonzero((dist > solid.spacing + 0.25 * self.tol) & coarse.reshape(-1))
-        self.far = np.zeros(solid.inside.shape, dtype=np.float32)  # distance to the solid at those cells, else 0
-        self.far.reshape(-1)[far] = dist[far]
+        # farthest first (ties in grid order), so the first cell a hull holds is its over-reach
+        order = np.argsort(-dist[far], kind="stable")
+        self.far_index = np.column_stack(np.unravel_index(far[order], solid.inside.shape)).astype(np.int32)
+        self.far_dist = dist[far[order]]
         # closed meshes: their volume is what fidelity measures, so a part's gap counts too
         self.gap_share = config.gap_share if solid.info.get("watertight") else None
         self.point_area = float(solid.info.get("area", 0.0)) / max(len(solid.surface), 1)
@@ -233,8 +238,12 @@ class _Decomposer:
         if not len(piece.surface):
             return 0.0
         surface = piece.surface[::stride][piece.boundary[::stride]]
-        depth = -(surface @ planes[:, :3].T - planes[:, 3]).max(axis=1) - FIT_SLACK * self.tol
-        return float(np.clip(depth, 0.0, None).sum()) * self.point_area * stride
+        return self.gap_depth(-(surface @ planes[:, :3].T - planes[:, 3]).max(axis=1)) * self.point_area * stride
+
+    def gap_depth(self, inner: np.ndarray) -> float:
+        """Summed depth of boundary points beyond the hull fit's slack (``inner``: their depths
+        inside the hull, input units)."""
+        return float(np.clip(inner - FIT_SLACK * self.tol, 0.0, None).sum())
 
     def badness(self, hull: Hull) -> float:
         """How far a part is from acceptable: over 1 when its error exceeds the tolerance or its
@@ -272,19 +281,7 @@ class _Decomposer:
         # the far cells are sorted farthest first, so the first chunk with a hit holds the maximum
         over, worst = 0.0, None
         if not self.planar:  # exact: a polyhedral piece's hull covers empty space only where its boundary dips
-            first = np.clip(np.ceil((lo - s.origin) / s.spacing), 0, self.shape).astype(np.int64)
-            last = np.clip(np.floor((hi - s.origin) / s.spacing) + 1, 0, self.shape).astype(np.int64)
-            box = self.far[first[0]:last[0], first[1]:last[1], first[2]:last[2]]
-            index = np.argwhere(box > 0.0)
-            dist = box[tuple(index.T)]
-            order = np.argsort(-dist, kind="stable")
-            index, dist = index[order] + first, dist[order]
-            for start in range(0, len(index), 4096):
-                cen = s.cell_centres(index[start:start + 4096])
-                hit = (cen @ planes[:, :3].T - planes[:, 3]).max(axis=1) <= 0.0
-                if hit.any():
-                    over, worst = float(dist[start + np.argmax(hit)]) - s.spacing, cen[np.argmax(hit)]
-                    break
+            over, worst = self.over_reach(planes, lo, hi)
         # under-reach: the piece's surface points outside the hull
         worst = None if over == 0.0 else worst
         under = depth = 0.0
@@ -298,6 +295,25 @@ class _Decomposer:
             if inner.max() > max(over, under):
                 depth, worst = float(inner.max()), surface[int(np.argmax(inner))]
         return max(over, under, depth), worst
+
+    def over_reach(self, planes: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   beyond: float = 0.0) -> tuple[float, np.ndarray | None]:
+        """(distance, where) of the farthest far cell inside the hull (``planes``, bounding box
+        ``lo``-``hi``) less a cell's slack, (0, None) when it holds none; only cells whose
+        over-reach exceeds ``beyond`` are looked at (a screen needs no smaller answer)."""
+        s = self.solid
+        count = int(np.searchsorted(-self.far_dist, -(beyond + s.spacing), side="left"))
+        first = np.ceil((lo - s.origin) / s.spacing)
+        last = np.floor((hi - s.origin) / s.spacing)
+        index = self.far_index[:count]
+        inbox = np.flatnonzero(np.all((index >= first) & (index <= last), axis=1))
+        for start in range(0, len(inbox), 4096):
+            rows = inbox[start:start + 4096]
+            cen = s.cell_centres(index[rows])
+            hit = (cen @ planes[:, :3].T <= planes[:, 3]).all(axis=1)
+            if hit.any():
+                return float(self.far_dist[rows[np.argmax(hit)]]) - s.spacing, cen[np.argmax(hit)]
+        return 0.0, None
 
     def _surface_side(self, surface: np.ndarray, outward: np.ndarray, normal: np.ndarray, offset: float):
         """(n,) signed side of surface points; points on the plane go to the side their solid is on."""
@@ -349,9 +365,13 @@ class _Decomposer:
         return out
 
     def split(self, piece: _Piece) -> tuple[_Piece, _Piece] | None:
+        """The piece's best cut into two, None when no cut divides it or the deadline passes
+        while the cuts are scored (one reading per cut)."""
         stride = max(1, len(piece.surface) // self.config.score_points)
         best = None
         for normal, offset in self.candidates(piece):
+            if expired(self.deadline):
+                return None
             sides, s_cen = self._side_points(piece, normal, offset, stride)
             n_below = np.count_nonzero(s_cen < 0)
             if (not self.planar and (n_below == 0 or n_below == len(s_cen))) or min(len(sides[0]), len(sides[1])) < 4:
@@ -398,6 +418,10 @@ class _Decomposer:
                 break
             heapq.heappop(heap)
             pair = self.split(piece) if len(piece.cells) >= 16 or (self.planar and len(piece.surface) >= 16) else None
+            if pair is None and expired(self.deadline):  # cut short while scoring cuts: the piece stays whole
+                done.append(piece)
+                bound = "time_limit"
+                break
             if pair is None:
                 done.append(piece)
                 continue
@@ -424,51 +448,86 @@ class _Decomposer:
         return Decomposition(hulls, {"bound": bounds, "error": error, "budget_cost": budget,
                                      "budget_bound_hulls": budget_bound, "parts": len(hulls)})
 
+    @staticmethod
+    def _joint(a: _Piece, b: _Piece) -> _Piece:
+        """The union of two pieces (its hull not yet fitted)."""
+        return _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
+                      np.concatenate([a.boundary, b.boundary]), np.vstack([a.section, b.section]),
+                      np.vstack([a.cells, b.cells]))
+
     def merge(self, pieces: list[_Piece]) -> list[_Piece]:
-        """Greedily merge touching pieces whose joint hull stays within the tolerance (the pair
-        with the smallest joint error first)."""
+        """Greedily merge touching pieces whose joint hull stays within the tolerance, the pair with
+        the least badness first: pairs are screened by the hull of their two parts' vertices
+        (judged on a surface subsample) and fitted in screen order only as far as the choice of
+        the best needs; the pair taken is fitted and judged in full."""
         gap = 2.0 * self.solid.spacing
         alive = dict(enumerate(pieces))
         box = {k: (p.hull.vertices.min(0), p.hull.vertices.max(0)) for k, p in alive.items()}
-        joints: dict[tuple[int, int], _Piece] = {}
+        ranked: list[tuple[float, int, int]] = []  # (screen badness, i, j), a heap
 
         def consider(i: int, j: int) -> None:
             if np.any(box[i][0] > box[j][1] + gap) or np.any(box[j][0] > box[i][1] + gap):
                 return
             a, b = alive[i], alive[j]
-            joint = _Piece(np.vstack([a.surface, b.surface]), np.vstack([a.outward, b.outward]),
-                           np.concatenate([a.boundary, b.boundary]),
-                           np.vstack([a.section, b.section]),
-                           np.vstack([a.cells, b.cells]))
-            # screened on the hull of the two parts' vertices and a subsample; exact once merged.
-            # The full hull of those first: the fitted one lies within a tenth of the tolerance of
-            # it, so a full hull far over the tolerance cannot pass
-            stride = max(1, len(joint.surface) // self.config.score_points)
+            # the fitted part lies within a tenth of the tolerance of the full hull, so a full
+            # hull far over the tolerance cannot pass; the surface tests go before the grid's
+            stride = max(1, (len(a.surface) + len(b.surface)) // self.config.score_points)
+            skip = (-len(a.surface)) % stride  # b's rows of the joint's every stride-th
+            surface = np.vstack([a.surface[::stride], b.surface[skip::stride]])
+            boundary = np.concatenate([a.boundary[::stride], b.boundary[skip::stride]])
             points = np.vstack([a.hull.vertices, b.hull.vertices])
             try:
-                full = ConvexHull(points).equations
+                full = ConvexHull(points)
             except QhullError:
                 return
-            full = np.column_stack([full[:, :3], -full[:, 3]])
-            if self.error(joint, full, points.min(axis=0), points.max(axis=0), stride)[0] > 1.25 * self.tol:
+            planes = np.column_stack([full.equations[:, :3], -full.equations[:, 3]])
+            limit = 1.25
+            miss = (surface @ planes[:, :3].T - planes[:, 3]).max(axis=1)  # > 0: outside the hull
+            bad = max(float(miss.max()), float(np.where(boundary, -miss, 0.0).max()), 0.0) / self.tol if len(miss) else 0.0
+            if bad > limit:
                 return
-            if (self.gap_share is not None
-                    and self.gap_volume(joint, full, stride) > 1.25 * self.gap_share * ConvexHull(points).volume):
-                return
-            joint.hull = self.hull_of(joint, points, stride)
-            if self.badness(joint.hull) <= 1.0:
-                joints[(i, j)] = joint
+            if self.gap_share is not None:
+                gap_volume = self.gap_depth(-miss[boundary]) * self.point_area * stride
+                bad = max(bad, gap_volume / (self.gap_share * max(full.volume, 1e-300)))
+                if bad > limit:
+                    return
+            if not self.planar:
+                bad = max(bad, self.over_reach(planes, points.min(axis=0), points.max(axis=0), bad * self.tol)[0] / self.tol)
+                if bad > limit:
+                    return
+            heapq.heappush(ranked, (bad, i, j))
 
         keys = sorted(alive)
         for x, i in enumerate(keys):
+            if expired(self.deadline):  # no pair is taken past it
+                return pieces
             for j in keys[x + 1:]:
                 consider(i, j)
         next_key = len(pieces)
-        while joints and not expired(self.deadline):
-            (i, j), joint = min(joints.items(), key=lambda kv: (self.badness(kv[1].hull), kv[0]))
-            joints = {k: v for k, v in joints.items() if not set(k) & {i, j}}
+        fitted: list[tuple[float, int, int, _Piece]] = []  # (badness of the fitted joint on the subsample, i, j, joint)
+        while not expired(self.deadline):
+            # fit pairs in screen order until the best fitted one ranks before every pair not yet fitted
+            while True:
+                while fitted and not (fitted[0][1] in alive and fitted[0][2] in alive):
+                    heapq.heappop(fitted)
+                if not ranked or (fitted and fitted[0][0] + RANK_SLACK <= ranked[0][0]):
+                    break
+                _, i, j = heapq.heappop(ranked)
+                if i in alive and j in alive:
+                    joint = self._joint(alive[i], alive[j])
+                    stride = max(1, len(joint.surface) // self.config.score_points)
+                    joint.hull = self.hull_of(joint, np.vstack([alive[i].hull.vertices, alive[j].hull.vertices]), stride)
+                    if self.badness(joint.hull) <= 1.0:
+                        heapq.heappush(fitted, (self.badness(joint.hull), i, j, joint))
+            if not fitted:
+                break
+            _, i, j, joint = heapq.heappop(fitted)
             joint.hull = self.hull_of(joint)
             if self.badness(joint.hull) > 1.0:  # the screen was optimistic: keep the two parts
+                fitted = [e for e in fitted if not {e[1], e[2]} & {i, j}]  # nor do they merge with the others
+                ranked = [e for e in ranked if not {e[1], e[2]} & {i, j}]
+                heapq.heapify(fitted)
+                heapq.heapify(ranked)
                 continue
             del alive[i], alive[j]
             alive[next_key] = joint
@@ -480,19 +539,36 @@ class _Decomposer:
         return [alive[k] for k in sorted(alive)]
 
 
-def inside_fraction(solid: MeshSolid, hull: Hull) -> float:
-    """Fraction of ``hull``'s volume inside the solid: the solid's cells inside the hull over the
-    hull's volume in cells (1 for a hull thinner than a cell)."""
+def inside_fractions(solid: MeshSolid, hulls: list[Hull], block: int = 4) -> list[float]:
+    """Fraction of each hull's volume inside the solid: the solid's cells inside the hull over the
+    hull's volume in cells (1 for a hull thinner than a cell). Cells are grouped in blocks of
+    ``block`` cells a side: a block whose bounding sphere lies inside (outside) the hull counts
+    whole (not at all), only the cells of the blocks it crosses are tested one by one."""
     cells = np.argwhere(solid.inside)
-    lo = np.floor((hull.vertices.min(axis=0) - solid.origin) / solid.spacing)
-    hi = np.ceil((hull.vertices.max(axis=0) - solid.origin) / solid.spacing)
-    cells = cells[np.all((cells >= lo) & (cells <= hi), axis=1)]
-    count = 0
-    for start in range(0, len(cells), 65536):  # blocks bound memory
-        cen = solid.cell_centres(cells[start:start + 65536])
-        count += int(np.count_nonzero((cen @ hull.planes[:, :3].T - hull.planes[:, 3]).max(axis=1) <= 0.0))
-    cells_in_hull = hull.volume / solid.spacing**3
-    return 1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull))
+    key = cells // block
+    order = np.lexsort(key.T[::-1])
+    cells, key = cells[order], key[order]
+    starts = np.flatnonzero(np.concatenate([[True], np.any(key[1:] != key[:-1], axis=1)]))
+    counts = np.diff(np.append(starts, len(cells)))
+    blocks = key[starts]
+    centre = solid.origin + (blocks * block + 0.5 * (block - 1)) * solid.spacing
+    radius = 0.5 * np.sqrt(3.0) * (block - 1) * solid.spacing
+    out = []
+    for hull in hulls:
+        n, d = hull.planes[:, :3], hull.planes[:, 3]
+        lo = (hull.vertices.min(axis=0) - solid.origin) / solid.spacing
+        hi = (hull.vertices.max(axis=0) - solid.origin) / solid.spacing
+        near = np.flatnonzero(np.all((blocks * block <= hi + 1) & (blocks * block + block >= lo - 1), axis=1))
+        value = (centre[near] @ n.T - d).max(axis=1)
+        count = int(counts[near[value <= -radius]].sum())
+        cross = near[np.abs(value) < radius]
+        rows = np.concatenate([np.arange(starts[b], starts[b] + counts[b]) for b in cross]) if len(cross) else np.zeros(0, int)
+        for first in range(0, len(rows), 65536):  # blocks bound memory
+            cen = solid.cell_centres(cells[rows[first:first + 65536]])
+            count += int(np.count_nonzero((cen @ n.T <= d).all(axis=1)))
+        cells_in_hull = hull.volume / solid.spacing**3
+        out.append(1.0 if cells_in_hull < 1.0 else float(min(1.0, count / cells_in_hull)))
+    return out
 
 
 def decompose(solid: MeshSolid, config: DecomposeConfig | None = None,
