@@ -289,7 +289,7 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
         if np.count_nonzero(patch_sign) == before:
             break
     settle(lambda todo: votes[todo])
-    settle(lambda todo: _plate_votes(tree, pts[todo], oriented[todo], spacing, config.probe_cells[-1] * grid.cell))
+    settle(lambda todo: _thin_votes(tree, pts, oriented, todo, spacing, config.probe_cells[-1] * grid.cell))
     settle(lambda todo: np.einsum("ij,ij->i", oriented[todo], pts[todo] - pts.mean(axis=0)))
     patch_sign[patch_sign == 0] = 1.0
     signs = relative * patch_sign[label]
@@ -298,8 +298,7 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
     # along its normal for the other sheet.
     blind = np.flatnonzero((votes == 0.0) & ~confident)
     if len(blind):
-        plate = _plate_votes(tree, pts[blind], nrm[blind] * signs[blind, None], spacing,
-                             config.probe_cells[-1] * grid.cell)
+        plate = _thin_votes(tree, pts, nrm * signs[:, None], blind, spacing, config.probe_cells[-1] * grid.cell)
         signs[blind] *= np.where(plate < 0, -1.0, 1.0)
     return signs, confident
 
@@ -328,7 +327,7 @@ def outward_evidence(points: np.ndarray, normals: np.ndarray, config: NormalConf
     grid = _VoxelGrid(pts, spacing, config)
     votes = grid.interior_votes(pts, nrm, config.probe_cells)
     if np.count_nonzero(votes) < MIN_EVIDENCE * len(pts):
-        votes = _plate_votes(tree, pts, nrm, spacing, config.probe_cells[-1] * grid.cell)
+        votes = _thin_votes(tree, pts, nrm, np.arange(len(pts)), spacing, config.probe_cells[-1] * grid.cell)
     clear = votes != 0.0
     if np.count_nonzero(clear) < MIN_EVIDENCE * len(pts):
         return float("nan")
@@ -467,6 +466,54 @@ class _VoxelGrid:
                 inside = np.all((probe >= 0.0) & (probe < top), axis=1)
                 hit[side] |= inside & self.dense[self._cells(probe + self.origin)]
         return hit[1].astype(np.float64) - hit[0]
+
+
+#: ``_sheet_votes``: neighbours a point compares its own sheet with the opposite one on (count).
+SHEET_NEIGHBOURS = 64
+#: ... each side needs at least this many of them (count), and the sheets' offset must exceed this
+#: many standard errors of the two means (dimensionless).
+MIN_SHEET_SIDE, SHEET_SIGNIFICANCE = 4, 3.0
+
+
+def _sheet_votes(tree: cKDTree, points: np.ndarray, normals: np.ndarray, rows: np.ndarray,
+                 chunk: int = 1 << 14) -> np.ndarray:
+    """(len(rows),) +1 where the neighbours facing away from the point lie behind the ones facing
+    its way (a plate's other sheet is behind it), -1 where ahead, 0 where the offset is not
+    significant, NaN where the k nearest hold too few of either (no other sheet in reach).
+
+    Comparing the two means cancels the point's own noise, so a plate thinner than its noise, whose
+    two sheets interleave and defeat any probe along one point's normal, still votes."""
+    votes = np.zeros(len(rows))
+    k = min(SHEET_NEIGHBOURS + 1, len(points))
+    for start in range(0, len(rows), chunk):  # blocks bound memory
+        r = rows[start:start + chunk]
+        idx = tree.query(points[r], k=k)[1].reshape(len(r), -1)[:, 1:]
+        facing = np.einsum("ij,ikj->ik", normals[r], normals[idx])
+        off = np.einsum("ij,ikj->ik", normals[r], points[idx] - points[r][:, None, :])
+        same, away = facing > 0.5, facing < -0.5
+        n_same, n_away = same.sum(axis=1), away.sum(axis=1)
+        ok = (n_same >= MIN_SHEET_SIDE) & (n_away >= MIN_SHEET_SIDE)
+        n_s, n_a = np.maximum(n_same, 1), np.maximum(n_away, 1)
+        mean_s = np.where(same, off, 0.0).sum(axis=1) / n_s
+        mean_a = np.where(away, off, 0.0).sum(axis=1) / n_a
+        var = (np.where(same, (off - mean_s[:, None]) ** 2, 0.0).sum(axis=1)
+               + np.where(away, (off - mean_a[:, None]) ** 2, 0.0).sum(axis=1)) / np.maximum(n_same + n_away - 2, 1)
+        gap = mean_s - mean_a
+        clear = ok & (np.abs(gap) > SHEET_SIGNIFICANCE * np.sqrt(var * (1.0 / n_s + 1.0 / n_a)))
+        votes[start:start + chunk] = np.where(clear, np.sign(gap), np.where(ok, 0.0, np.nan))
+    return votes
+
+
+def _thin_votes(tree: cKDTree, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, spacing: float,
+                reach: float) -> np.ndarray:
+    """The thin-plate vote of the points ``rows``: the two sheets' offset among the neighbours
+    (``_sheet_votes``) where the other sheet is among them, else the probes along the normal
+    (``_plate_votes``), which noise fools where the sheets interleave."""
+    sheet = _sheet_votes(tree, points, normals, rows)
+    rest = np.isnan(sheet)
+    if rest.any():
+        sheet[rest] = _plate_votes(tree, points[rows[rest]], normals[rows[rest]], spacing, reach)
+    return sheet
 
 
 def _plate_votes(tree: cKDTree, points: np.ndarray, normals: np.ndarray, spacing: float, reach: float) -> np.ndarray:

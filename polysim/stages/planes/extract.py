@@ -23,12 +23,14 @@ labels.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from polysim.errors import PolysimError
 from polysim.geometry.cloud import PointCloud
 from polysim.io.normals import estimate_normals, orient_normals, unit_vectors
-from polysim.stages.planes.assignment import _assign, _settle
+from polysim.stages.planes.assignment import _assign, _distances, _pick, _settle
 from polysim.stages.planes.config import PlaneConfig, Planes
 from polysim.stages.planes.fitting import (_compact, fit_plane, _Gate, _interior, _noise, _orient, _refit, residuals,
                                            robust_sigma)
@@ -95,6 +97,38 @@ def _planes_from_file(cloud: PointCloud, pts: np.ndarray, normals: np.ndarray,
     return _compact(labels, eqs, np.ones(len(eqs), dtype=bool))
 
 
+def _leftover_planes(ctx, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: np.random.Generator,
+                     signed: bool, config: PlaneConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The sample's labels and planes with the planes of the points no plane took, detected among
+    those points alone. A narrow face beside a much denser one (the edge strips of a plate thinner
+    than the k-NN radius) has too few same-facing neighbours for a PCA or a grown region while the
+    big faces' points crowd its neighbourhoods; once those are assigned, its points are each
+    other's neighbours (the big faces' noise tails left out). Its planes meet the same tests as the first ones (support, area, flatness,
+    merging with a coplanar plane found before)."""
+    # a point within 2ε of a same-facing plane its neighbours are on is that face's noise tail
+    tail = _pick(_distances(ctx.points, eqs, ctx.outward, ctx.side), labels[ctx.idx], 2.0 * eps) >= 0
+    rest = np.flatnonzero((labels < 0) & ~tail)
+    if len(rest) < ctx.min_support:
+        return labels, eqs
+    sub, _ = _detection_context(ctx.points[rest], ctx.outward[rest], signed, config)
+    sub = dataclasses.replace(sub, min_support=ctx.min_support, min_piece=ctx.min_piece)
+    sub_labels, sub_eqs = _merged_planes(sub, *_grow_segments(sub, eps, rng), eps)
+    if not len(sub_eqs):
+        return labels, eqs
+    sub_labels, sub_eqs, _ = _settle(sub, sub_labels, sub_eqs, eps)
+    if not len(sub_eqs):
+        return labels, eqs
+    labels = labels.copy()
+    found = sub_labels >= 0
+    labels[rest[found]] = sub_labels[found] + len(eqs)
+    eqs = np.vstack([eqs, sub_eqs])
+    noise = _noise(ctx.points, ctx.outward, labels, eqs, ctx.side)
+    group = _merge(ctx.points, ctx.outward, labels, eqs, eps, noise, ctx.side, config)
+    labels = np.where(labels >= 0, group[np.maximum(labels, 0)], -1)
+    eqs = _refit(ctx.points, labels, eqs[np.unique(group, return_index=True)[1]], None, ctx.outward, noise, ctx.side)
+    return labels, eqs
+
+
 def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
                    random_state: int | np.random.Generator | None = 0, deadline: Deadline | None = None) -> Planes:
     """Detect the planes of ``cloud`` and label each point with its plane (-1 = outlier).
@@ -128,6 +162,7 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
     labels, eqs, eps = _settle(ctx, labels, eqs, eps)
+    labels, eqs = _leftover_planes(ctx, labels, eqs, eps, rng, _signed(cloud, config), config)
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
 

@@ -193,7 +193,9 @@ def _fit_system(scatter: np.ndarray, normal_sums: np.ndarray, noise: _Noise | No
     n_pos = v[..., :, 0]
     n_nrm = np.linalg.eigh(normal_sums)[1][..., :, 2]
     delta2 = np.maximum(1.0 - np.einsum("...i,...i->...", n_pos, n_nrm) ** 2, 0.0)
-    random2 = (_POSITION_MARGIN**2 * noise.position**2 / np.maximum(w[..., 1], 1e-300)
+    # the spread across the face, less the noise's own share of it, is what pins the tilt: a strip
+    # as narrow as the noise (a thin plate's edge) pins none
+    random2 = (_POSITION_MARGIN**2 * noise.position**2 / np.maximum(w[..., 1] - w[..., 0], 1e-300)
                + 9.0 * noise.normal**2 / np.maximum(used, 1.0))
     bias2 = np.where(delta2 > random2, np.maximum(delta2, noise.bias**2), noise.bias**2)
     weight = 1.0 / (noise.normal**2 + used * bias2)

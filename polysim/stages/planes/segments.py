@@ -11,8 +11,8 @@ from polysim.util.deadline import Deadline, expired
 from polysim.geometry.frames import plane_basis
 from polysim.io.normals import knn, unit_vectors
 from polysim.stages.planes.config import PlaneConfig
-from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, local_pca,
-                                           _moments, _Noise, _noise, _normal_sums, _orient, _refit)
+from polysim.stages.planes.fitting import (_compact, _components, _fit_like, _fit_system, _Gate, local_pca,
+                                           _moments, _Noise, _noise, _normal_sums, _refit)
 
 
 @dataclass(frozen=True)
@@ -305,7 +305,8 @@ def _merged_planes(ctx: _Context, segments: list[np.ndarray], pieces: list[np.nd
     seg_eqs = np.zeros((len(segments), 4))
     labels = np.full(len(ctx.points), -1)
     for s, members in enumerate(segments):  # loop over segments (few)
-        nrm, d = _orient(*fit_plane(ctx.points[members]), ctx.outward[members])
+        # positions and normals from the start: a strip as narrow as the noise has no position tilt
+        nrm, d = _fit_like(ctx.points[members], ctx.outward[members], ctx.outward[members].sum(axis=0), ctx.noise)
         seg_eqs[s] = (*nrm, d)
         labels[members] = s
     noise = _noise(ctx.points, ctx.outward, labels, seg_eqs, ctx.side)
