@@ -40,3 +40,35 @@ def test_a_plate_one_percent_thick_is_one_part():
 def test_thin_box_with_one_percent_walls_is_its_five_parts():
     rec, iou = _run(get_solid("thin_box"), 0.001)
     assert len(rec.polytopes) == 5 and iou >= 0.95
+
+
+@pytest.mark.slow
+def test_a_plate_half_a_percent_thick_under_its_own_noise_is_one_part():
+    """0.3 % noise on a 0.5 % plate: its file normals were flipped on half the points (the sheets
+    interleave) and its edge strips found no plane, so it was refused."""
+    rec, iou = _run(plate(0.005), 0.003)
+    assert len(rec.planes) == 6
+    assert len(rec.polytopes) == 1 and iou >= 0.95
+
+
+def test_sheet_votes_see_the_other_sheet_of_a_plate_thinner_than_its_noise():
+    """Two sheets 1 apart under noise 1: a probe along one point's normal cannot tell them apart,
+    the offset of the two sheets' neighbour means can."""
+    from scipy.spatial import cKDTree
+
+    from polysim.io.normals import _sheet_votes
+
+    rng = np.random.default_rng(0)
+    n = 4000
+    xy = rng.uniform(0, 60, size=(n, 2))
+    top = rng.random(n) < 0.5
+    z = np.where(top, 0.5, -0.5) + rng.normal(scale=1.0, size=n)
+    pts = np.c_[xy, z]
+    normals = np.zeros((n, 3))
+    normals[:, 2] = np.where(top, 1.0, -1.0)
+    votes = _sheet_votes(cKDTree(pts), pts, normals, np.arange(n))
+    assert np.mean(votes > 0) > 0.5 and np.mean(votes < 0) < 0.01  # right where they vote
+    flipped = _sheet_votes(cKDTree(pts), pts, -normals, np.arange(n))  # inward normals vote against
+    assert np.mean(flipped < 0) > 0.5 and np.mean(flipped > 0) < 0.01
+    one_sheet = _sheet_votes(cKDTree(pts[top]), pts[top], normals[top], np.arange(top.sum()))
+    assert np.isnan(one_sheet).all()  # nothing facing away in reach: no vote

@@ -107,9 +107,15 @@ def _near(parts: list[PolytopeCandidate], boxes: list[np.ndarray], i: int, gap: 
     return [p for j, p in enumerate(parts) if j != i and _meet(boxes[j], boxes[i], gap)]
 
 
+#: (15, 3) barycentric coordinates of a grid of step 1/4 on a triangle: where ``_reach`` samples each face.
+_BARYCENTRIC = np.array([(i, j, 4 - i - j) for i in range(5) for j in range(5 - i)], dtype=np.float64) / 4.0
+
+
 def _reach(c: PolytopeCandidate, others: list[PolytopeCandidate]) -> float:
     """How far the part of ``c`` outside the union of ``others`` gets from them (input units):
-    the largest distance from a vertex or face centre of that region to their union's surface."""
+    the largest distance from a vertex or a point of a barycentric grid on each face of that
+    region to their union's surface. Its farthest point often lies inside a face (the middle of a
+    bar bridging a slot between two parts), where vertices and face centres miss it."""
     rest = union_manifold([o.polytope for o in others])
     if rest.is_empty():
         return np.inf
@@ -117,6 +123,6 @@ def _reach(c: PolytopeCandidate, others: list[PolytopeCandidate]) -> float:
     if extra.is_empty():
         return 0.0
     region = manifold_to_trimesh(extra)
-    samples = np.vstack([region.vertices, region.triangles_center])
+    samples = np.vstack([region.vertices, np.einsum("bk,tkd->tbd", _BARYCENTRIC, region.triangles).reshape(-1, 3)])
     _, dist, _ = trimesh.proximity.closest_point_naive(manifold_to_trimesh(rest), samples)
     return float(dist.max())
