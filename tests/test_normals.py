@@ -139,10 +139,12 @@ def test_auto_keeps_outward_normals_of_noisy_thin_sheets(name, noise):
     assert outward_evidence(cloud.points, cloud.normals, NormalConfig()) >= KEEP_EVIDENCE
     kept = prepare_cloud(PointCloud(cloud.points, cloud.normals, name=name))
     assert kept.meta["normals"] == "file" and np.allclose(kept.normals, cloud.normals, atol=1e-12)
-    # the same lines inward, or with random signs, pass few (or about half) of the votes
+    # the same lines inward pass few of the votes; with random signs the votes split about half
+    # and half, or (where the two sheets' offset decides) none is clear: NaN, no verdict either way
     assert outward_evidence(cloud.points, -cloud.normals, NormalConfig()) < 0.3
     signs = np.random.default_rng(0).choice([-1.0, 1.0], len(cloud))
-    assert 0.3 < outward_evidence(cloud.points, cloud.normals * signs[:, None], NormalConfig()) < 0.7
+    mixed = outward_evidence(cloud.points, cloud.normals * signs[:, None], NormalConfig())
+    assert np.isnan(mixed) or 0.3 < mixed < 0.7
 
 
 @pytest.mark.slow

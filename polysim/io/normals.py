@@ -289,7 +289,7 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
         if np.count_nonzero(patch_sign) == before:
             break
     settle(lambda todo: votes[todo])
-    settle(lambda todo: _thin_votes(tree, pts, oriented, todo, spacing, config.probe_cells[-1] * grid.cell))
+    settle(lambda todo: _plate_votes(tree, pts[todo], oriented[todo], spacing, config.probe_cells[-1] * grid.cell))
     settle(lambda todo: np.einsum("ij,ij->i", oriented[todo], pts[todo] - pts.mean(axis=0)))
     patch_sign[patch_sign == 0] = 1.0
     signs = relative * patch_sign[label]
@@ -298,7 +298,8 @@ def orientation_signs(points: np.ndarray, normals: np.ndarray, config: NormalCon
     # along its normal for the other sheet.
     blind = np.flatnonzero((votes == 0.0) & ~confident)
     if len(blind):
-        plate = _thin_votes(tree, pts, nrm * signs[:, None], blind, spacing, config.probe_cells[-1] * grid.cell)
+        plate = _plate_votes(tree, pts[blind], nrm[blind] * signs[blind, None], spacing,
+                             config.probe_cells[-1] * grid.cell)
         signs[blind] *= np.where(plate < 0, -1.0, 1.0)
     return signs, confident
 

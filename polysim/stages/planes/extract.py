@@ -30,7 +30,7 @@ import numpy as np
 from polysim.errors import PolysimError
 from polysim.geometry.cloud import PointCloud
 from polysim.io.normals import estimate_normals, orient_normals, unit_vectors
-from polysim.stages.planes.assignment import _assign, _distances, _pick, _settle
+from polysim.stages.planes.assignment import _assign, _assign_local, _settle
 from polysim.stages.planes.config import PlaneConfig, Planes
 from polysim.stages.planes.fitting import (_compact, fit_plane, _Gate, _interior, _noise, _orient, _refit, residuals,
                                            robust_sigma)
@@ -99,16 +99,17 @@ def _planes_from_file(cloud: PointCloud, pts: np.ndarray, normals: np.ndarray,
 
 def _leftover_planes(ctx, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: np.random.Generator,
                      signed: bool, config: PlaneConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The sample's labels and planes with the planes of the points no plane took, detected among
-    those points alone. A narrow face beside a much denser one (the edge strips of a plate thinner
+    """The sample's labels and planes with the planes of the points no plane took and no PCA could
+    judge (fewer than ``min_side_neighbors`` same-facing neighbours), detected among those points
+    alone; then every point may move to a nearer plane among its neighbours'. A narrow face beside a much denser one (the edge strips of a plate thinner
     than the k-NN radius) has too few same-facing neighbours for a PCA or a grown region while the
     big faces' points crowd its neighbourhoods; once those are assigned, its points are each
-    other's neighbours (the big faces' noise tails left out). Its planes meet the same tests as the first ones (support, area, flatness,
+    other's neighbours. A plane parallel to a same-facing one within 2ε holds that face's noise
+    tails and is dropped. Its planes meet the same tests as the first ones (support, area, flatness,
     merging with a coplanar plane found before)."""
-    # a point within 2ε of a same-facing plane its neighbours are on is that face's noise tail
-    tail = _pick(_distances(ctx.points, eqs, ctx.outward, ctx.side), labels[ctx.idx], 2.0 * eps) >= 0
-    rest = np.flatnonzero((labels < 0) & ~tail)
-    if len(rest) < ctx.min_support:
+    crowded = ctx.same.sum(axis=1) < min(config.min_side_neighbors, ctx.idx.shape[1])  # no PCA of their own
+    rest = np.flatnonzero((labels < 0) & crowded)
+    if len(rest) < ctx.min_support or not len(eqs):
         return labels, eqs
     sub, _ = _detection_context(ctx.points[rest], ctx.outward[rest], signed, config)
     sub = dataclasses.replace(sub, min_support=ctx.min_support, min_piece=ctx.min_piece)
@@ -116,6 +117,10 @@ def _leftover_planes(ctx, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: 
     if not len(sub_eqs):
         return labels, eqs
     sub_labels, sub_eqs, _ = _settle(sub, sub_labels, sub_eqs, eps)
+    # a plane parallel to a same-facing one and within 2ε of it holds that face's noise tails
+    parallel = sub_eqs[:, :3] @ eqs[:, :3].T >= np.cos(np.radians(config.merge_angle))
+    shadow = (parallel & (np.abs(sub_eqs[:, 3:4] - eqs[:, 3]) <= 2.0 * eps)).any(axis=1)
+    sub_labels, sub_eqs = _compact(sub_labels, sub_eqs, ~shadow)
     if not len(sub_eqs):
         return labels, eqs
     labels = labels.copy()
@@ -126,7 +131,7 @@ def _leftover_planes(ctx, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: 
     group = _merge(ctx.points, ctx.outward, labels, eqs, eps, noise, ctx.side, config)
     labels = np.where(labels >= 0, group[np.maximum(labels, 0)], -1)
     eqs = _refit(ctx.points, labels, eqs[np.unique(group, return_index=True)[1]], None, ctx.outward, noise, ctx.side)
-    return labels, eqs
+    return _assign_local(ctx, labels, eqs, eps), eqs
 
 
 def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
