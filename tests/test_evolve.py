@@ -251,3 +251,19 @@ def test_whole_object_table_finds_its_four_thin_legs():
     rec = polysim.reconstruct(PointCloud(sample.points, sample.normals, name="table"), seed=0)
     assert len(rec.polytopes) == 5
     assert mesh_iou(rec.meshes(), solid) >= 0.95
+
+
+def test_filter_keeps_bars_bridging_slots():
+    """What a bar adds between the strips of a slotted plate reaches half a slot's width from
+    them in the middle of its faces, not at their vertices or centres (the bars were dropped as
+    skins on this pose)."""
+    from benchmarks.cases import synthetic_case
+    from polysim.evaluation.shapes import get_solid, random_rigid_transform
+
+    base = get_solid("slotted_plate")
+    seed = synthetic_case("slotted_plate", 30_000, 0.003, 0.01, "frontier").seed
+    solid = base.transformed(random_rigid_transform(seed, size=base.diagonal))
+    parts = [_cand(p, 1.0, (i,), (1,)) for i, p in enumerate(solid.parts)]
+    kept = filter_candidates(parts, FilterConfig(min_reach=0.02), scale=solid.diagonal)
+    assert len(kept) == 6
+    assert len(filter_candidates(parts, FilterConfig(min_reach=0.05), scale=solid.diagonal)) == 4  # bars reach 3.4%
