@@ -1,5 +1,7 @@
-"""Plates and walls about 1 % of the diagonal thick reconstruct as parts (issue 17): their exact
-normals are kept (the outside votes of thin sheets), and the target volume refines its grid."""
+"""Plates and walls down to 0.5 % of the diagonal thick reconstruct as parts (issue 17): their exact
+normals are kept (the outside votes of thin sheets, also where the sheets interleave under noise),
+their edge strips get planes (a second detection among the points the sheets crowd out), and the
+target volume refines its grid."""
 
 from __future__ import annotations
 

@@ -4,7 +4,8 @@ The paper segments with a neural network, DBSCAN and RANSAC per cluster. No such
 here, so planes are found by region growing on the k-NN graph instead (seeded by low-curvature
 points, edges accepted by normal angle and distance to the tangent plane), a fit or RANSAC per grown
 region (curved regions are recognised and left unassigned), merging of near-coplanar segments and of
-small coplanar pieces, local reassignment of every point to its best nearby plane within ε,
+small coplanar pieces, a second detection among the leftover points whose neighbourhoods other
+faces crowd (a thin plate's edges), local reassignment of every point to its best nearby plane within ε,
 splitting of each plane's support into connected pieces and a minimum support. Detection runs on a
 random subsample of at most ``PlaneConfig.max_detect_points`` points, so the cost on big clouds is
 one k-NN query of all points against that sample: O(n log n).
@@ -35,7 +36,7 @@ from polysim.stages.planes.config import PlaneConfig, Planes
 from polysim.stages.planes.fitting import (_compact, fit_plane, _Gate, _interior, _noise, _orient, _refit, residuals,
                                            robust_sigma)
 from polysim.util.deadline import Deadline
-from polysim.stages.planes.segments import _detection_context, _grow_segments, _merge, _merged_planes
+from polysim.stages.planes.segments import _Context, _detection_context, _grow_segments, _merge, _merged_planes
 
 
 def _normalised(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -97,16 +98,17 @@ def _planes_from_file(cloud: PointCloud, pts: np.ndarray, normals: np.ndarray,
     return _compact(labels, eqs, np.ones(len(eqs), dtype=bool))
 
 
-def _leftover_planes(ctx, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: np.random.Generator,
+def _leftover_planes(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: np.random.Generator,
                      signed: bool, config: PlaneConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The sample's labels and planes with the planes of the points no plane took and no PCA could
-    judge (fewer than ``min_side_neighbors`` same-facing neighbours), detected among those points
-    alone; then every point may move to a nearer plane among its neighbours'. A narrow face beside a much denser one (the edge strips of a plate thinner
-    than the k-NN radius) has too few same-facing neighbours for a PCA or a grown region while the
-    big faces' points crowd its neighbourhoods; once those are assigned, its points are each
-    other's neighbours. A plane parallel to a same-facing one within 2ε holds that face's noise
-    tails and is dropped. Its planes meet the same tests as the first ones (support, area, flatness,
-    merging with a coplanar plane found before)."""
+    """The sample's labels and planes, with planes added for the points that no plane took and no
+    PCA could judge (fewer than ``min_side_neighbors`` same-facing neighbours), found among those
+    points alone; then every point may move to a nearer plane among its neighbours'.
+
+    A narrow face beside much denser ones (the edge strips of a plate thinner than the k-NN radius)
+    has its neighbourhoods crowded by the big faces' points, so it gets no PCA and grows no region;
+    among the leftover points its points are each other's neighbours. The new planes meet the
+    first ones' tests (support, area, flatness) and merge with a coplanar plane found before; one
+    parallel to a same-facing plane within 2ε holds that face's noise tails and is dropped."""
     crowded = ctx.same.sum(axis=1) < min(config.min_side_neighbors, ctx.idx.shape[1])  # no PCA of their own
     rest = np.flatnonzero((labels < 0) & crowded)
     if len(rest) < ctx.min_support or not len(eqs):
