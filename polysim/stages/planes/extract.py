@@ -108,7 +108,8 @@ def _leftover_planes(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: fl
     has its neighbourhoods crowded by the big faces' points, so it gets no PCA and grows no region;
     among the leftover points its points are each other's neighbours. The new planes meet the
     first ones' tests (support, area, flatness) and merge with a coplanar plane found before; one
-    parallel to a same-facing plane within 2ε holds that face's noise tails and is dropped."""
+    within 2ε of a parallel plane found before holds that face's noise tails or flipped normals
+    and is dropped."""
     crowded = ctx.same.sum(axis=1) < min(config.min_side_neighbors, ctx.idx.shape[1])  # no PCA of their own
     rest = np.flatnonzero((labels < 0) & crowded)
     if len(rest) < ctx.min_support or not len(eqs):
@@ -119,9 +120,11 @@ def _leftover_planes(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: fl
     if not len(sub_eqs):
         return labels, eqs
     sub_labels, sub_eqs, _ = _settle(sub, sub_labels, sub_eqs, eps)
-    # a plane parallel to a same-facing one and within 2ε of it holds that face's noise tails
-    parallel = sub_eqs[:, :3] @ eqs[:, :3].T >= np.cos(np.radians(config.merge_angle))
-    shadow = (parallel & (np.abs(sub_eqs[:, 3:4] - eqs[:, 3]) <= 2.0 * eps)).any(axis=1)
+    # a plane on (within 2ε of) a plane found before holds that face's noise tails, or its points
+    # whose normals were flipped (facing the other way)
+    dots = sub_eqs[:, :3] @ eqs[:, :3].T
+    parallel = np.abs(dots) >= np.cos(np.radians(config.merge_angle))
+    shadow = (parallel & (np.abs(sub_eqs[:, 3:4] - np.sign(dots) * eqs[:, 3]) <= 2.0 * eps)).any(axis=1)
     sub_labels, sub_eqs = _compact(sub_labels, sub_eqs, ~shadow)
     if not len(sub_eqs):
         return labels, eqs
