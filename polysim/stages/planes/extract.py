@@ -116,7 +116,7 @@ def _leftover_planes(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: fl
         return labels, eqs
     sub, _ = _detection_context(ctx.points[rest], ctx.outward[rest], signed, config)
     sub = dataclasses.replace(sub, min_support=ctx.min_support, min_piece=ctx.min_piece)
-    sub_labels, sub_eqs = _merged_planes(sub, *_grow_segments(sub, eps, rng), eps)
+    sub_labels, sub_eqs = _merged_planes(sub, *_grow_segments(sub, eps, rng), eps, narrow=True)
     if not len(sub_eqs):
         return labels, eqs
     sub_labels, sub_eqs, _ = _settle(sub, sub_labels, sub_eqs, eps)

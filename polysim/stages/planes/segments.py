@@ -11,8 +11,8 @@ from polysim.util.deadline import Deadline, expired
 from polysim.geometry.frames import plane_basis
 from polysim.io.normals import knn, unit_vectors
 from polysim.stages.planes.config import PlaneConfig
-from polysim.stages.planes.fitting import (_compact, _components, _fit_like, _fit_system, _Gate, local_pca,
-                                           _moments, _Noise, _noise, _normal_sums, _refit)
+from polysim.stages.planes.fitting import (_compact, _components, _fit_like, fit_plane, _fit_system, _Gate, local_pca,
+                                           _moments, _Noise, _noise, _normal_sums, _orient, _refit)
 
 
 @dataclass(frozen=True)
@@ -294,10 +294,12 @@ def _grow_segments(ctx: _Context, eps: float, rng: np.random.Generator,
 
 
 def _merged_planes(ctx: _Context, segments: list[np.ndarray], pieces: list[np.ndarray],
-                   eps: float) -> tuple[np.ndarray, np.ndarray]:
+                   eps: float, narrow: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Sample labels and outward plane rows after merging near-coplanar segments and pieces. A
     plane needs a segment or at least two pieces: a lone piece is a speck (a flat-looking patch of
-    a curved surface), several coplanar ones are a face seen in parts."""
+    a curved surface), several coplanar ones are a face seen in parts. ``narrow``: the first fit of
+    each segment uses its normals too, not its positions alone (faces that may be as narrow as the
+    noise, as the leftover pass finds; on a faceted curve the normals would make every facet fit)."""
     is_piece = np.r_[np.zeros(len(segments), dtype=bool), np.ones(len(pieces), dtype=bool)]
     segments = segments + pieces
     if not segments:
@@ -305,8 +307,10 @@ def _merged_planes(ctx: _Context, segments: list[np.ndarray], pieces: list[np.nd
     seg_eqs = np.zeros((len(segments), 4))
     labels = np.full(len(ctx.points), -1)
     for s, members in enumerate(segments):  # loop over segments (few)
-        # positions and normals from the start: a strip as narrow as the noise has no position tilt
-        nrm, d = _fit_like(ctx.points[members], ctx.outward[members], ctx.outward[members].sum(axis=0), ctx.noise)
+        if narrow:  # a strip as narrow as the noise has no position tilt: its normals give it
+            nrm, d = _fit_like(ctx.points[members], ctx.outward[members], ctx.outward[members].sum(axis=0), ctx.noise)
+        else:
+            nrm, d = _orient(*fit_plane(ctx.points[members]), ctx.outward[members])
         seg_eqs[s] = (*nrm, d)
         labels[members] = s
     noise = _noise(ctx.points, ctx.outward, labels, seg_eqs, ctx.side)
