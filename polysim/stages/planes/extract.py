@@ -4,7 +4,8 @@ The paper segments with a neural network, DBSCAN and RANSAC per cluster. No such
 here, so planes are found by region growing on the k-NN graph instead (seeded by low-curvature
 points, edges accepted by normal angle and distance to the tangent plane), a fit or RANSAC per grown
 region (curved regions are recognised and left unassigned), merging of near-coplanar segments and of
-small coplanar pieces, local reassignment of every point to its best nearby plane within ε,
+small coplanar pieces, a second detection among the leftover points whose neighbourhoods other
+faces crowd (a thin plate's edges), local reassignment of every point to its best nearby plane within ε,
 splitting of each plane's support into connected pieces and a minimum support. Detection runs on a
 random subsample of at most ``PlaneConfig.max_detect_points`` points, so the cost on big clouds is
 one k-NN query of all points against that sample: O(n log n).
@@ -31,7 +32,7 @@ from scipy.spatial import cKDTree
 from polysim.errors import PolysimError
 from polysim.geometry.cloud import PointCloud
 from polysim.io.normals import estimate_normals, orient_normals, unit_vectors
-from polysim.stages.planes.assignment import _assign, _settle
+from polysim.stages.planes.assignment import _assign, _assign_local, _settle
 from polysim.stages.planes.config import PlaneConfig, Planes
 from polysim.stages.planes.fitting import (_compact, fit_plane, _Gate, _interior, _noise, _orient, _refit, residuals,
                                            robust_sigma)
@@ -129,6 +130,47 @@ def _planes_from_file(cloud: PointCloud, pts: np.ndarray, normals: np.ndarray,
     return _compact(labels, eqs, np.ones(len(eqs), dtype=bool))
 
 
+def _leftover_planes(ctx: _Context, labels: np.ndarray, eqs: np.ndarray, eps: float, rng: np.random.Generator,
+                     signed: bool, config: PlaneConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The sample's labels and planes, with planes added for the points that no plane took and no
+    PCA could judge (fewer than ``min_side_neighbors`` same-facing neighbours), found among those
+    points alone; then every point may move to a nearer plane among its neighbours'.
+
+    A narrow face beside much denser ones (the edge strips of a plate thinner than the k-NN radius)
+    has its neighbourhoods crowded by the big faces' points, so it gets no PCA and grows no region;
+    among the leftover points its points are each other's neighbours. The new planes meet the
+    first ones' tests (support, area, flatness) and merge with a coplanar plane found before; one
+    within 2ε of a parallel plane found before holds that face's noise tails or flipped normals
+    and is dropped."""
+    crowded = ctx.same.sum(axis=1) < min(config.min_side_neighbors, ctx.idx.shape[1])  # no PCA of their own
+    rest = np.flatnonzero((labels < 0) & crowded)
+    if len(rest) < ctx.min_support or not len(eqs):
+        return labels, eqs
+    sub, _ = _detection_context(ctx.points[rest], ctx.outward[rest], signed, config)
+    sub = dataclasses.replace(sub, min_support=ctx.min_support, min_piece=ctx.min_piece)
+    sub_labels, sub_eqs = _merged_planes(sub, *_grow_segments(sub, eps, rng), eps, narrow=True)
+    if not len(sub_eqs):
+        return labels, eqs
+    sub_labels, sub_eqs, _ = _settle(sub, sub_labels, sub_eqs, eps)
+    # a plane on (within 2ε of) a plane found before holds that face's noise tails, or its points
+    # whose normals were flipped (facing the other way)
+    dots = sub_eqs[:, :3] @ eqs[:, :3].T
+    parallel = np.abs(dots) >= np.cos(np.radians(config.merge_angle))
+    shadow = (parallel & (np.abs(sub_eqs[:, 3:4] - np.sign(dots) * eqs[:, 3]) <= 2.0 * eps)).any(axis=1)
+    sub_labels, sub_eqs = _compact(sub_labels, sub_eqs, ~shadow)
+    if not len(sub_eqs):
+        return labels, eqs
+    labels = labels.copy()
+    found = sub_labels >= 0
+    labels[rest[found]] = sub_labels[found] + len(eqs)
+    eqs = np.vstack([eqs, sub_eqs])
+    noise = _noise(ctx.points, ctx.outward, labels, eqs, ctx.side)
+    group = _merge(ctx.points, ctx.outward, labels, eqs, eps, noise, ctx.side, config)
+    labels = np.where(labels >= 0, group[np.maximum(labels, 0)], -1)
+    eqs = _refit(ctx.points, labels, eqs[np.unique(group, return_index=True)[1]], None, ctx.outward, noise, ctx.side)
+    return _assign_local(ctx, labels, eqs, eps), eqs
+
+
 #: Detection is rerun with the ε measured on its own segments when that is this many times wider
 #: than the ε estimated from local neighbourhoods.
 REDETECT = 1.5
@@ -186,6 +228,7 @@ def extract_planes(cloud: PointCloud, config: PlaneConfig = PlaneConfig(),
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
     labels, eqs, eps = _settle(ctx, labels, eqs, eps)
+    labels, eqs = _leftover_planes(ctx, labels, eqs, eps, rng, _signed(cloud, config), config)
     if not len(eqs):
         return Planes(np.zeros((0, 4)), np.full(n, -1, dtype=np.int64))
 
