@@ -411,6 +411,8 @@ def _reconstruct_mesh(path: str | os.PathLike, config: Config, progress: Progres
         # fit band is the tolerance the user asked for, as a cloud's is its noise (limits grow with it)
         fidelity = measure([trimesh.Trimesh(h.vertices, h.faces, process=False) for h in result.hulls], judged, thresholds,
                            target=(target, float(settings.tolerance) * float(cloud.diagonal)), mesh_inside=grid)
+        if judged is not cloud:  # per-point distances of a subsample would be paired with the whole cloud
+            fidelity = dataclasses.replace(fidelity, distances=None)
     planes = Planes(np.asarray(solid.planes), np.full(len(cloud), -1, dtype=np.int64))
     clusters = Clusters(np.zeros(0, dtype=np.int64), tuple(np.zeros(0, dtype=np.int64) for _ in parts), "mesh")
     scalars = {k: v for k, v in solid.info.items() if isinstance(v, (bool, int, float, str))}

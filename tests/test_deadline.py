@@ -324,6 +324,12 @@ def test_mesh_fidelity_past_the_limit_is_judged_on_a_subsample_and_a_coarser_gri
     assert result.info["time_limit_reached"] and len(result.cloud) > 1000
     assert 250 < seen["judged"] <= 500 and result.fidelity.points == seen["judged"] and seen["samples"] == 500
     assert seen["grid"] == tuple(-(-n // 2) for n in seen["cells"])
+    # per-point distances are of the subsample, not of ``result.cloud``: none are passed on (as for a
+    # cloud), so what explains a failure (``polysim.robot.reasons``) does not pair them with other points
+    assert result.fidelity.distances is None
+    from polysim.robot.reasons import explain
+
+    explain(result.meshes(), result.cloud.points, result.fidelity)
     stamps[0] = 0.0
     again = pipeline.reconstruct(path, Config(time_limit=5.0), seed=0)
     assert again.fidelity.to_dict() == result.fidelity.to_dict()
