@@ -424,6 +424,40 @@ def sample_surface(
     )
 
 
+def sample_from_viewpoint(
+    solid: TestSolid,
+    n_points: int,
+    viewpoint: np.ndarray,
+    noise: float = 0.0,
+    random_state: int | np.random.Generator | None = 0,
+) -> PointCloud:
+    """A single-viewpoint scan of ``solid``: the points of :func:`sample_surface` (``n_points`` drawn
+    on the whole surface, no outliers) that a scanner at ``viewpoint`` (input units) sees, i.e.
+    whose face turns towards it and whose line of sight to it passes through no part. The faces
+    turned away and the ones hidden behind others are missing, as in one depth camera frame.
+    ``meta["viewpoint"]`` keeps the viewpoint; ``noise`` is added after the visibility test."""
+    rng = np.random.default_rng(random_state)
+    clean = sample_surface(solid, n_points, 0.0, 0.0, rng)
+    eye = np.asarray(viewpoint, dtype=np.float64).reshape(3)
+    start = clean.points + 1e-6 * solid.diagonal * clean.normals  # just off the surface
+    ray = eye - start
+    seen = np.einsum("ij,ij->i", clean.normals, ray) > 0.0
+    for part in solid.parts:  # a loop over the (few) parts: the segment start -> eye against each
+        a, b = part.planes[:, :3], part.planes[:, 3]
+        num = b[None, :] - start @ a.T  # the segment start + t * ray is inside plane i while t * den <= num
+        den = ray @ a.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = num / den
+        low = np.max(np.where(den < 0.0, ratio, -np.inf), axis=1, initial=0.0)
+        high = np.min(np.where(den > 0.0, ratio, np.inf), axis=1, initial=1.0)
+        parallel_out = np.any((den == 0.0) & (num < 0.0), axis=1)
+        seen &= ~((high - low > 1e-9) & ~parallel_out)
+    points = clean.points[seen] + rng.normal(scale=noise * solid.diagonal, size=(int(seen.sum()), 3))
+    return PointCloud(points, clean.normals[seen], clean.plane_labels[seen], clean.plane_equations, solid.name,
+                      {"part_labels": clean.meta["part_labels"][seen], "noise": float(noise), "outliers": 0.0,
+                       "viewpoint": eye.tolist()})
+
+
 def sample_triangles(
     vertices: np.ndarray,
     faces: np.ndarray,

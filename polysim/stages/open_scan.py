@@ -70,6 +70,42 @@ class OpenScanConfig:
 
 
 @dataclass(frozen=True)
+class Columns:
+    """The solid an assumed floor closes, as columns seen from above: over each cell of a raster
+    of the footprint (inside the assumed walls), from the floor up to the highest scanned point of
+    the column (a building's roof; a cell the scan left empty takes its nearest scanned cell's).
+
+    Attributes:
+        origin: (2,) x, y of cell (0, 0)'s centre; step: the cells' edge (input units).
+        top: (nx, ny) the columns' tops (z), -inf outside the footprint.
+        floor: the columns' bottom (z).
+    """
+
+    origin: np.ndarray
+    step: float
+    top: np.ndarray
+    floor: float
+
+    def top_at(self, points: np.ndarray) -> np.ndarray:
+        """(n,) the top of the column over each point's x, y (-inf off the raster or the footprint)."""
+        ij = np.rint((np.asarray(points)[:, :2] - self.origin) / self.step).astype(np.int64)
+        valid = np.all((ij >= 0) & (ij < np.array(self.top.shape)), axis=1)
+        top = np.full(len(ij), -np.inf)
+        top[valid] = self.top[ij[valid, 0], ij[valid, 1]]
+        return top
+
+    def contains(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(n,) bool: inside a column (strictly between the floor and its top), and farther than
+        ``margin`` (input units) from the floor and from any column's top or side along the axes."""
+        points = np.asarray(points, dtype=np.float64)
+        out = (points[:, 2] > self.floor + margin)
+        shifts = [(0.0, 0.0)] if margin <= 0 else [(0.0, 0.0), (margin, 0.0), (-margin, 0.0), (0.0, margin), (0.0, -margin)]
+        for dx, dy in shifts:  # the column itself, then its neighbours a margin away
+            out &= points[:, 2] < self.top_at(points + (dx, dy, 0.0)) - margin
+        return out
+
+
+@dataclass(frozen=True)
 class OpenScan:
     """What :func:`find_open_sides` found.
 
@@ -82,6 +118,8 @@ class OpenScan:
         fill_groups: (m,) int64 the assumed face each assumed sample lies on (0: the floor, then one
             per wall face), so plane groups of a vg/bvg file can take them in.
         face_planes: (g, 4) those faces' planes ``nx ny nz d`` (outward, ``n·x = d``).
+        columns: the solid the assumed floor closes, seen from above (:class:`Columns`); None
+            when no floor was assumed.
     """
 
     ground: np.ndarray
@@ -91,6 +129,7 @@ class OpenScan:
     walls: int = 0
     fill_groups: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     face_planes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 4)))
+    columns: "Columns | None" = None
 
     @property
     def is_open(self) -> bool:
@@ -114,8 +153,11 @@ class OpenScan:
         """The same answer for the cloud moved to ``points * scale + centre``."""
         planes = self.face_planes.copy()
         planes[:, 3] = planes[:, 3] * scale + planes[:, :3] @ centre
+        columns = None if self.columns is None else Columns(
+            self.columns.origin * scale + centre[:2], self.columns.step * scale,
+            self.columns.top * scale + float(centre[2]), self.columns.floor * scale + float(centre[2]))
         return dataclasses.replace(self, floor=None if self.floor is None else self.floor * scale + float(centre[2]),
-                                   fill_points=self.fill_points * scale + centre, face_planes=planes)
+                                   fill_points=self.fill_points * scale + centre, face_planes=planes, columns=columns)
 
     def to_dict(self) -> dict:
         return {"ground_points": int(self.ground.sum()),
@@ -230,27 +272,13 @@ def footprint(xy: np.ndarray, cell: float):
 FILL_SPACINGS = 2.0
 
 
-def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: float,
-                     config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
-    """(points, outward normals, wall sample count, face per sample, face planes) of the assumed floor
-    under the footprint of ``pts`` (normal ``lines``) and of the walls from its rim up to the scan's
-    top there. Each edge of the footprint is one wall face, moved in under the eaves to the scanned
-    wall points below it when there are some (``_wall_insets``)."""
-    import shapely
+def _ring_samples(region, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(samples (m, 2), outward normals (m, 2), edge (m,) from 1) ``step`` apart along every edge of
+    the rings of ``region`` (a shapely (multi)polygon), one edge per straight segment."""
     from shapely.geometry.polygon import orient
 
-    cell = config.footprint_spacings * spacing
-    region = footprint(pts[:, :2], cell)
-    lo, hi = pts[:, :2].min(axis=0) - cell, pts[:, :2].max(axis=0) + cell
-    step = FILL_SPACINGS * spacing
-    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step), indexing="ij")
-    xy = np.column_stack([gx.ravel(), gy.ravel()])
-    xy = xy[shapely.contains_xy(region, xy[:, 0], xy[:, 1])]
-    floor_pts = np.column_stack([xy, np.full(len(xy), floor)])
-    floor_nrm = np.tile([0.0, 0.0, -1.0], (len(floor_pts), 1))
     rims, outs, faces = [], [], []
-    polygons = getattr(region, "geoms", [region])
-    for poly in polygons:  # a loop over the footprint's few polygons and their rings
+    for poly in getattr(region, "geoms", [region]):  # a loop over the region's few polygons and their rings
         if poly.geom_type != "Polygon" or poly.is_empty:
             continue
         poly = orient(poly, sign=1.0)  # exterior counter-clockwise, holes clockwise: outward is to the right
@@ -264,25 +292,143 @@ def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: 
                 rims.append(a + t[:, None] * (b - a))
                 outs.append(np.tile([(b - a)[1] / length, -(b - a)[0] / length], (len(t), 1)))
                 faces.append(np.full(len(t), len(faces) + 1))
-    floor_plane = np.array([[0.0, 0.0, -1.0, -floor]])
     if not rims:
-        return floor_pts, floor_nrm, 0, np.zeros(len(floor_pts), dtype=np.int64), floor_plane
-    rim, out, face = np.vstack(rims), np.vstack(outs), np.concatenate(faces)
-    rim = rim - _wall_insets(pts, lines, rim, out, face, cell)[face - 1, None] * out
-    starts = np.unique(face, return_index=True)[1]
-    wall_planes = np.column_stack([out[starts], np.zeros(len(starts)), np.einsum("ij,ij->i", out[starts], rim[starts])])
-    # the wall reaches the highest of the rim's nearest scanned points (the eaves above it)
-    dist, idx = cKDTree(pts[:, :2]).query(rim, k=min(32, len(pts)), distance_upper_bound=2.0 * cell)
-    found = np.isfinite(dist)
-    top = np.where(found, pts[np.where(found, idx, 0), 2], floor).max(axis=1)
-    counts = np.maximum(np.floor((top - floor) / step).astype(np.int64), 0)
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    return np.vstack(rims), np.vstack(outs), np.concatenate(faces)
+
+
+def _wall(rim: np.ndarray, out: np.ndarray, face: np.ndarray, low: np.ndarray, high: np.ndarray,
+          step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(points, outward normals, face per point, face planes) of vertical wall samples ``step``
+    apart over each rim sample from its ``low`` to its ``high`` z; one plane per face (its first
+    sample's line, ``out``), the faces numbered from 1 in their order."""
+    _, starts, face = np.unique(face, return_index=True, return_inverse=True)
+    face = face.reshape(-1) + 1
+    planes = np.column_stack([out[starts], np.zeros(len(starts)), np.einsum("ij,ij->i", out[starts], rim[starts])])
+    counts = np.maximum(np.floor((high - low) / step).astype(np.int64), 0)
     which = np.repeat(np.arange(len(rim)), counts)
     level = np.arange(len(which)) - np.repeat(np.cumsum(counts) - counts, counts)
-    wall_p = np.column_stack([rim[which], floor + (level + 0.5) * step])
-    wall_n = np.column_stack([out[which], np.zeros(len(which))])
-    groups = np.concatenate([np.zeros(len(floor_pts), dtype=np.int64), face[which]])
-    return (np.vstack([floor_pts, wall_p]), np.vstack([floor_nrm, wall_n]), len(wall_p), groups,
-            np.vstack([floor_plane, wall_planes]))
+    points = np.column_stack([rim[which], low[which] + (level + 0.5) * step])
+    return points, np.column_stack([out[which], np.zeros(len(which))]), face[which], planes
+
+
+def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: float,
+                     config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, Columns]:
+    """(points, outward normals, wall sample count, face per sample, face planes, columns) of the
+    assumed floor under the footprint of ``pts`` (normal ``lines``), of the walls from its rim up
+    to the scan's top there and of the steps between its roofs (``_step_walls``). Each edge of the
+    footprint is one wall face, moved in under the eaves to the scanned wall points below it when
+    there are some (``_wall_insets``); the floor ends at the walls."""
+    import shapely
+
+    cell = config.footprint_spacings * spacing
+    region = footprint(pts[:, :2], cell)
+    lo, hi = pts[:, :2].min(axis=0) - cell, pts[:, :2].max(axis=0) + cell
+    step = FILL_SPACINGS * spacing
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step), indexing="ij")
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    under = shapely.contains_xy(region, grid[:, 0], grid[:, 1])
+    tops = _columns(pts, lo, step, np.ones(gx.shape, dtype=bool), floor)
+    rim, out, face = _ring_samples(region, step)
+    floor_plane = np.array([[0.0, 0.0, -1.0, -floor]])
+    walls = [(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 4)))]
+    if len(rim):
+        rim = rim - _wall_insets(pts, lines, rim, out, face, cell)[face - 1, None] * out
+        # the floor ends at the walls: a node outside its nearest wall sample's face is under the eaves
+        nearest = cKDTree(rim).query(grid[under], k=1)[1]
+        under[np.flatnonzero(under)[np.einsum("ij,ij->i", grid[under] - rim[nearest], out[nearest]) > 0.0]] = False
+        # the wall reaches the top of the column just inside it (the eaves above it)
+        high = np.maximum(tops.top_at(rim - 0.5 * step * out), floor)
+        walls.append(_wall(rim, out, face, np.full(len(rim), floor), high, step))
+    columns = dataclasses.replace(tops, top=np.where(under.reshape(gx.shape), tops.top, -np.inf))
+    walls.append(_step_walls(pts, columns, cell))
+    floor_pts = np.column_stack([grid[under], np.full(int(under.sum()), floor)])
+    floor_nrm = np.tile([0.0, 0.0, -1.0], (len(floor_pts), 1))
+    wall_p, wall_n, faces, planes = [], [], [np.zeros(len(floor_pts), dtype=np.int64)], [floor_plane]
+    for p, n, f, e in walls:  # a loop over the (two) kinds of walls: faces numbered on from the last
+        wall_p.append(p), wall_n.append(n), faces.append(f + sum(len(q) for q in planes) - 1), planes.append(e)
+    wall_p = np.vstack(wall_p)
+    return (np.vstack([floor_pts, wall_p]), np.vstack([floor_nrm, *wall_n]), len(wall_p), np.concatenate(faces),
+            np.vstack(planes), columns)
+
+
+#: ``_step_walls``: two neighbouring columns whose tops differ by more than this many point
+#: spacings stand on two sides of a step wall (a roof pitched under ~60° rises less per column).
+STEP_SPACINGS = 4.0
+#: ... and a roof with fewer columns than this is too small to step from.
+MIN_ROOF_CELLS = 8
+
+
+def _step_walls(pts: np.ndarray, columns: Columns, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(points, outward normals, face per point from 1, face planes) of the assumed walls between
+    roofs of different heights: LiDAR sees the roofs of a building's wings and few points of the
+    vertical faces between them. The columns split into roofs where neighbouring tops jump by
+    more than ``STEP_SPACINGS`` point spacings; each edge of a roof's outline (its scanned points'
+    footprint) that stands over lower columns is a wall from their top up to the roof's."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 4)))
+    top, step = columns.top, columns.step
+    jump = STEP_SPACINGS * step / FILL_SPACINGS
+    ids = np.arange(top.size).reshape(top.shape)
+    on = np.isfinite(top)
+    edges = []
+    for a, b in ((ids[:-1], ids[1:]), (ids[:, :-1], ids[:, 1:])):  # x and y neighbours
+        joined = on.ravel()[a] & on.ravel()[b]
+        joined[joined] = np.abs(top.ravel()[a[joined]] - top.ravel()[b[joined]]) <= jump
+        edges.append((a[joined], b[joined]))
+    rows = np.concatenate([e[0] for e in edges])
+    cols = np.concatenate([e[1] for e in edges])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(top.size, top.size))
+    _, roof = connected_components(graph, directed=False)
+    roof = np.where(on.ravel(), roof, -1)
+    ij = np.rint((pts[:, :2] - columns.origin) / step).astype(np.int64)
+    valid = np.all((ij >= 0) & (ij < np.array(top.shape)), axis=1)
+    of_point = np.full(len(pts), -1)
+    of_point[valid] = roof[ids[ij[valid, 0], ij[valid, 1]]]
+    sizes = np.bincount(roof[roof >= 0])
+    parts = []
+    for r in np.flatnonzero(sizes >= MIN_ROOF_CELLS):  # a loop over the building's (few) roofs
+        mine = of_point == r
+        if mine.sum() < MIN_ROOF_CELLS:
+            continue
+        rim, out, face = _ring_samples(footprint(pts[mine, :2], cell), step)
+        if not len(rim):
+            continue
+        high = columns.top_at(rim - step * out)
+        # the lower roof's top, past the few columns whose tallest points are the step wall's own
+        low = np.min([columns.top_at(rim + k * step * out) for k in (1, 2, 3)], axis=0)
+        steps = np.isfinite(low) & np.isfinite(high) & (high - low > jump)
+        keep = np.zeros(len(rim), dtype=bool)
+        for f in np.unique(face[steps]):  # a loop over the outline's edges over a step (few)
+            rows = face == f
+            if steps[rows].mean() >= 0.5:
+                keep |= rows & steps
+        if keep.any():
+            parts.append(_wall(rim[keep], out[keep], face[keep], low[keep], high[keep], step))
+    if not parts:
+        return empty
+    offset, out_parts = 0, []
+    for p, n, f, e in parts:  # number the faces of the roofs one after another
+        out_parts.append((p, n, f + offset, e))
+        offset += len(e)
+    return (np.vstack([p[0] for p in out_parts]), np.vstack([p[1] for p in out_parts]),
+            np.concatenate([p[2] for p in out_parts]), np.vstack([p[3] for p in out_parts]))
+
+
+def _columns(pts: np.ndarray, origin: np.ndarray, step: float, under: np.ndarray, floor: float) -> Columns:
+    """The :class:`Columns` over the cells ``under`` (a raster of edge ``step`` whose cell (0, 0) is
+    centred at ``origin``): each cell's highest point of ``pts``, or its nearest such cell's."""
+    ij = np.rint((pts[:, :2] - origin) / step).astype(np.int64)
+    valid = np.all((ij >= 0) & (ij < np.array(under.shape)), axis=1)
+    top = np.full(under.shape, -np.inf)
+    np.maximum.at(top, (ij[valid, 0], ij[valid, 1]), pts[valid, 2])
+    seen = np.isfinite(top)
+    if seen.any():
+        nearest = ndimage.distance_transform_edt(~seen, return_distances=False, return_indices=True)
+        top = top[nearest[0], nearest[1]]
+    return Columns(np.asarray(origin, dtype=np.float64), float(step), np.where(under, top, -np.inf), float(floor))
 
 
 def _wall_insets(pts: np.ndarray, lines: np.ndarray, rim: np.ndarray, out: np.ndarray, face: np.ndarray,
@@ -327,6 +473,24 @@ def exterior_adjacent(points: np.ndarray, cell: float) -> np.ndarray:
     return near[tuple(ijk.T)]
 
 
+#: ``column_signs`` probes this many point spacings along each normal line.
+PROBE_SPACINGS = 2.0
+
+
+def column_signs(points: np.ndarray, lines: np.ndarray, scan: OpenScan) -> np.ndarray:
+    """(n,) +1 / -1 to orient the normal ``lines`` of scanned ``points`` outward of the solid that
+    ``scan``'s assumed floor closes (:class:`Columns`), 0 where that solid does not decide: a probe
+    a few spacings along a normal line leaves it on one side only (a roof's up side, a wall's
+    outer side). This resolves a low wing a few point spacings tall, where the outside votes'
+    coarse voxels see no interior."""
+    if scan.columns is None or not len(points):
+        return np.zeros(len(points))
+    reach = PROBE_SPACINGS * scan.columns.step / FILL_SPACINGS
+    lines = unit_vectors(lines)
+    ahead, behind = scan.columns.contains(points + reach * lines), scan.columns.contains(points - reach * lines)
+    return np.where(behind & ~ahead, 1.0, np.where(ahead & ~behind, -1.0, 0.0))
+
+
 def closed_cloud(cloud: PointCloud, scan: OpenScan, config: NormalConfig = NormalConfig()) -> PointCloud:
     """``cloud`` closed as ``scan`` assumes: without its ground, with the assumed samples, and without
     the scanned points that end up inside the closed solid (returns through windows, walls under the
@@ -351,6 +515,8 @@ def closed_cloud(cloud: PointCloud, scan: OpenScan, config: NormalConfig = Norma
         labels = None if labels is None else labels[keep]
     fill = slice(len(pts) - len(scan.fill_points), None)
     signs, _ = orientation_signs(pts, lines, config)
+    column = column_signs(pts[:fill.start], lines[:fill.start], scan)
+    signs[:fill.start] = np.where(column != 0, column, signs[:fill.start])
     normals = lines * signs[:, None]
     normals[fill] = scan.fill_normals
     return dataclasses.replace(cloud, points=pts, normals=normals, plane_labels=labels, plane_equations=equations)
@@ -394,6 +560,8 @@ def enclosed(volume, points: np.ndarray, scan: OpenScan):
     inner = ~wall & ~np.isin(empty, border)
     # back out to the nodes next to the samples, whose sign the surface's own vote decides
     inner = ndimage.binary_dilation(inner, cube, iterations=reach) & ~ndimage.binary_dilation(occupied, cube)
+    if scan.columns is not None:  # and the columns under the roof, a step in from their surface (a low wing)
+        inner |= scan.columns.contains(volume.nodes, scan.columns.step).reshape(shape)
     return TargetVolume(volume.origin, volume.spacing, np.where(inner, -np.abs(volume.values), volume.values))
 
 
