@@ -120,6 +120,9 @@ class OpenScan:
         face_planes: (g, 4) those faces' planes ``nx ny nz d`` (outward, ``n·x = d``).
         columns: the solid the assumed floor closes, seen from above (:class:`Columns`); None
             when no floor was assumed.
+        unseen_walls: (wall faces scanned on under ``SEEN_SHARE`` of their length, wall faces, the
+            former's share of the rim, the directions they face, assumed step wall faces): the
+            sides a single-viewpoint scan never saw, or LiDAR barely did.
     """
 
     ground: np.ndarray
@@ -130,6 +133,7 @@ class OpenScan:
     fill_groups: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     face_planes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 4)))
     columns: "Columns | None" = None
+    unseen_walls: tuple = (0, 0, 0.0, (), 0)
 
     @property
     def is_open(self) -> bool:
@@ -144,9 +148,17 @@ class OpenScan:
                        "are not the object, which stands on it")
         if len(self.fill_points) > self.walls:
             out.append(f"bottom: no floor was scanned; closed by a floor at z = {self.floor:.4g} under the footprint")
-        if self.walls:
+        unseen, faces, share, directions, steps = self.unseen_walls
+        if self.walls and unseen:
+            out.append(f"walls: {unseen} of {faces} wall faces ({share:.0%} of the footprint's rim, facing "
+                       f"{', '.join(directions)}) were scanned on under a third of their length; those and the "
+                       "gaps of the others were assumed from the footprint's rim straight down to the floor")
+        elif self.walls:
             out.append("walls: assumed from the footprint's rim straight down to the floor, under the scanned "
                        "walls and across their gaps")
+        if steps:
+            out.append(f"steps: {steps} wall face(s) assumed between roofs of different heights, from the "
+                       "lower roof up to the higher one's edge")
         return tuple(out)
 
     def in_frame(self, centre: np.ndarray, scale: float) -> "OpenScan":
@@ -313,8 +325,9 @@ def _wall(rim: np.ndarray, out: np.ndarray, face: np.ndarray, low: np.ndarray, h
 
 
 def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: float,
-                     config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, Columns]:
-    """(points, outward normals, wall sample count, face per sample, face planes, columns) of the
+                     config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, Columns, tuple]:
+    """(points, outward normals, wall sample count, face per sample, face planes, columns, unseen
+    walls: ``OpenScan.unseen_walls``) of the
     assumed floor under the footprint of ``pts`` (normal ``lines``), of the walls from its rim up
     to the scan's top there and of the steps between its roofs (``_step_walls``). Each edge of the
     footprint is one wall face, moved in under the eaves to the scanned wall points below it when
@@ -332,8 +345,14 @@ def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: 
     rim, out, face = _ring_samples(region, step)
     floor_plane = np.array([[0.0, 0.0, -1.0, -floor]])
     walls = [(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 4)))]
+    unseen_walls: tuple = (0, 0, 0.0, ())
     if len(rim):
-        rim = rim - _wall_insets(pts, lines, rim, out, face, cell)[face - 1, None] * out
+        insets, shares = _wall_insets(pts, lines, rim, out, face, cell)
+        rim = rim - insets[face - 1, None] * out
+        edges, first, count = np.unique(face, return_index=True, return_counts=True)
+        unseen = (shares[edges - 1] < SEEN_SHARE) & (count >= MIN_EDGE_SAMPLES)
+        unseen_walls = (int(unseen.sum()), int((count >= MIN_EDGE_SAMPLES).sum()),
+                        float(count[unseen].sum() / count.sum()), _directions(out[first[unseen]]))
         # the floor ends at the walls: a node outside its nearest wall sample's face is under the eaves
         nearest = cKDTree(rim).query(grid[under], k=1)[1]
         under[np.flatnonzero(under)[np.einsum("ij,ij->i", grid[under] - rim[nearest], out[nearest]) > 0.0]] = False
@@ -342,6 +361,7 @@ def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: 
         walls.append(_wall(rim, out, face, np.full(len(rim), floor), high, step))
     columns = dataclasses.replace(tops, top=np.where(under.reshape(gx.shape), tops.top, -np.inf))
     walls.append(_step_walls(pts, columns, cell))
+    unseen_walls = (*unseen_walls, len(walls[-1][3]))
     floor_pts = np.column_stack([grid[under], np.full(int(under.sum()), floor)])
     floor_nrm = np.tile([0.0, 0.0, -1.0], (len(floor_pts), 1))
     wall_p, wall_n, faces, planes = [], [], [np.zeros(len(floor_pts), dtype=np.int64)], [floor_plane]
@@ -349,7 +369,25 @@ def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: 
         wall_p.append(p), wall_n.append(n), faces.append(f + sum(len(q) for q in planes) - 1), planes.append(e)
     wall_p = np.vstack(wall_p)
     return (np.vstack([floor_pts, wall_p]), np.vstack([floor_nrm, *wall_n]), len(wall_p), np.concatenate(faces),
-            np.vstack(planes), columns)
+            np.vstack(planes), columns, unseen_walls)
+
+
+#: Footprint edges with fewer samples than this are corners, not walls the summary names.
+MIN_EDGE_SAMPLES = 4
+#: A wall face is scanned when this share of its rim samples see scanned wall points (and then
+#: it stands where they are, ``_wall_insets``); the summary names the others as assumed.
+SEEN_SHARE = 1.0 / 3.0
+
+
+def _directions(normals: np.ndarray) -> tuple[str, ...]:
+    """The compass directions (``+x``, ``-x+y``...) the outward horizontal ``normals`` face, each
+    once, in a fixed order."""
+    names = []
+    for n in normals:  # a loop over a few wall faces
+        angle = np.degrees(np.arctan2(n[1], n[0])) % 360.0
+        names.append(("+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y")[int(np.rint(angle / 45.0)) % 8])
+    order = ("+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y")
+    return tuple(d for d in order if d in names)
 
 
 #: ``_step_walls``: two neighbouring columns whose tops differ by more than this many point
@@ -432,15 +470,17 @@ def _columns(pts: np.ndarray, origin: np.ndarray, step: float, under: np.ndarray
 
 
 def _wall_insets(pts: np.ndarray, lines: np.ndarray, rim: np.ndarray, out: np.ndarray, face: np.ndarray,
-                 cell: float, reach: float = 8.0) -> np.ndarray:
+                 cell: float, reach: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
     """(faces,) how far (input units) each footprint edge's wall stands inside the rim: the median
     depth of the scanned wall points (near-vertical sheets) within ``reach`` cells inward of its
     rim samples, for edges where at least a third of the samples see such points; else 0. A roof's
-    eaves overhang its walls, and LiDAR sees a few points of those walls."""
+    eaves overhang its walls, and LiDAR sees a few points of those walls. Also (faces,) the share of
+    each edge's samples that see such points (0: a wall the scan never saw)."""
     wall = np.abs(lines[:, 2]) < np.sin(np.radians(20.0))
     insets = np.zeros(int(face.max()))
+    shares = np.zeros(int(face.max()))
     if wall.sum() < 3:
-        return insets
+        return insets, shares
     at = pts[wall, :2]
     dist, idx = cKDTree(at).query(rim, k=min(16, len(at)), distance_upper_bound=reach * cell)
     found = np.isfinite(dist)
@@ -453,9 +493,10 @@ def _wall_insets(pts: np.ndarray, lines: np.ndarray, rim: np.ndarray, out: np.nd
     per_rim[seen] = np.nanmedian(np.where(valid[seen], depth[seen], np.nan), axis=1)
     for f in np.unique(face):  # a loop over the footprint's edges (tens)
         rows = face == f
-        if seen[rows].mean() >= 1.0 / 3.0:
+        shares[f - 1] = seen[rows].mean()
+        if shares[f - 1] >= SEEN_SHARE:
             insets[f - 1] = max(0.0, float(np.median(per_rim[rows & seen])))
-    return insets
+    return insets, shares
 
 
 def exterior_adjacent(points: np.ndarray, cell: float) -> np.ndarray:
