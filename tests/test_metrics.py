@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from polysim.errors import PolysimError
-from polysim.evaluation.metrics import part_count, surface_distance, volume_iou
+from polysim.evaluation.metrics import hulls_contain, part_count, surface_distance, volume_iou
 from polysim.geometry.polytope import Polytope
 from polysim.evaluation.shapes import get_solid
 
@@ -92,3 +92,18 @@ def test_accepts_meshes_and_counts_parts():
     assert part_count(get_solid("chair")) == 4
     assert part_count([UNIT, SHIFTED]) == 2
     assert part_count(mesh) == 1
+
+
+def test_hulls_contain_agrees_with_a_delaunay_test_on_hulls_of_thousands_of_faces():
+    """Fine hulls (as CoACD writes them) are tested in several blocks of points; every block counts."""
+    from scipy.spatial import Delaunay
+
+    rng = np.random.default_rng(3)
+    spheres = [trimesh.creation.icosphere(subdivisions=4).vertices + offset for offset in ((0, 0, 0), (1.5, 0, 0))]
+    points = rng.uniform([-1.2, -1.2, -1.2], [2.7, 1.2, 1.2], size=(8000, 3))
+    expected = np.zeros(len(points), dtype=bool)
+    for verts in spheres:
+        expected |= Delaunay(verts).find_simplex(points) >= 0
+    got = hulls_contain(spheres, points)
+    assert 0.2 < expected.mean() < 0.8
+    assert np.count_nonzero(got != expected) <= 5  # points within rounding of a face may go either way

@@ -86,8 +86,9 @@ def hulls_contain(hulls: Sequence[np.ndarray], points: np.ndarray) -> np.ndarray
         eq = ConvexHull(verts).equations
         box = np.all((points >= verts.min(axis=0)) & (points <= verts.max(axis=0)), axis=1)
         rows = np.flatnonzero(box & ~out)
-        for start in range(0, len(rows), 65536):  # blocks bound memory
-            block = rows[start:start + 65536]
+        step = max(1, (1 << 22) // len(eq))  # blocks of about 4M point-face products bound memory
+        for start in range(0, len(rows), step):
+            block = rows[start:start + step]
             out[block] = (points[block] @ eq[:, :3].T + eq[:, 3]).max(axis=1) <= 0.0
     return out
 
