@@ -11,9 +11,12 @@ through it; a column that holds a single sheet is open on one side. This module 
   nothing below it);
 
 and closes such a cloud with assumed samples: a floor over the object's footprint (its points
-projected to the ground, holes filled) at the floor height, and walls from the footprint's rim
-down to the floor (LiDAR walls are sparse, with gaps wider than a target volume closes). The assumed
-samples have known outward normals; the scanned points are re-oriented against the closed cloud.
+projected to the ground, holes filled) at the floor height, walls from the footprint's rim
+down to the floor (LiDAR walls are sparse, with gaps wider than a target volume closes) and step
+walls between roofs of different heights (LiDAR sees a row of points of those). The solid this
+closes, each footprint column from the floor to its highest point (:class:`Columns`), orients the
+scanned points and is inside the target volume. A single-viewpoint scan from above is open at the
+bottom in the same way, and the wall faces it never saw are named in the summary.
 Every later stage then sees a closed solid, and :class:`OpenScan` says which sides were assumed.
 """
 
@@ -327,9 +330,9 @@ def _wall(rim: np.ndarray, out: np.ndarray, face: np.ndarray, low: np.ndarray, h
 def _closing_samples(pts: np.ndarray, lines: np.ndarray, floor: float, spacing: float,
                      config: OpenScanConfig) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray, Columns, tuple]:
     """(points, outward normals, wall sample count, face per sample, face planes, columns, unseen
-    walls: ``OpenScan.unseen_walls``) of the
-    assumed floor under the footprint of ``pts`` (normal ``lines``), of the walls from its rim up
-    to the scan's top there and of the steps between its roofs (``_step_walls``). Each edge of the
+    walls: ``OpenScan.unseen_walls``) of the assumed floor under the footprint of ``pts`` (normal
+    ``lines``), of the walls from its rim up to the scan's top there and of the steps between its
+    roofs (``_step_walls``). Each edge of the
     footprint is one wall face, moved in under the eaves to the scanned wall points below it when
     there are some (``_wall_insets``); the floor ends at the walls."""
     import shapely
@@ -379,15 +382,14 @@ MIN_EDGE_SAMPLES = 4
 SEEN_SHARE = 1.0 / 3.0
 
 
+#: The eight directions walls are named by, counter-clockwise from +x.
+COMPASS = ("+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y")
+
+
 def _directions(normals: np.ndarray) -> tuple[str, ...]:
-    """The compass directions (``+x``, ``-x+y``...) the outward horizontal ``normals`` face, each
-    once, in a fixed order."""
-    names = []
-    for n in normals:  # a loop over a few wall faces
-        angle = np.degrees(np.arctan2(n[1], n[0])) % 360.0
-        names.append(("+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y")[int(np.rint(angle / 45.0)) % 8])
-    order = ("+x", "+x+y", "+y", "-x+y", "-x", "-x-y", "-y", "+x-y")
-    return tuple(d for d in order if d in names)
+    """The ``COMPASS`` directions the outward horizontal ``normals`` face, each once, in its order."""
+    sector = np.rint(np.degrees(np.arctan2(normals[:, 1], normals[:, 0])) % 360.0 / 45.0).astype(np.int64) % 8
+    return tuple(COMPASS[i] for i in np.unique(sector))
 
 
 #: ``_step_walls``: two neighbouring columns whose tops differ by more than this many point
