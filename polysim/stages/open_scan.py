@@ -439,7 +439,8 @@ def _step_walls(pts: np.ndarray, columns: Columns, cell: float) -> tuple[np.ndar
         high = columns.top_at(rim - step * out)
         # the lower roof's top, past the few columns whose tallest points are the step wall's own
         low = np.min([columns.top_at(rim + k * step * out) for k in (1, 2, 3)], axis=0)
-        steps = np.isfinite(low) & np.isfinite(high) & (high - low > jump)
+        steps = np.isfinite(low) & np.isfinite(high)
+        steps[steps] = high[steps] - low[steps] > jump
         keep = np.zeros(len(rim), dtype=bool)
         for f in np.unique(face[steps]):  # a loop over the outline's edges over a step (few)
             rows = face == f
