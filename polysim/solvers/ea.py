@@ -77,6 +77,10 @@ class EvolveConfig:
         restarts: independent runs (each its own random population, generations and polish) whose
             fittest result is kept: one run can settle in a local optimum whose fitness is close to
             another's with a different part count.
+        face_angle: a face of the result may move to another pool plane whose outward normal is
+            within this angle of its own (degrees; :func:`refine_faces`).
+        face_tolerance: ... while the fitness drops by at most this much per polytope of the result
+            (dimensionless, the fitness's scale).
     """
 
     population: int = 50
@@ -97,6 +101,8 @@ class EvolveConfig:
     accept_score: float = 0.99
     min_voxels: int = 4
     restarts: int = 3
+    face_angle: float = 10.0
+    face_tolerance: float = 0.01
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.tournament < 1 or self.max_polytopes < 1 or self.restarts < 1:
@@ -198,6 +204,20 @@ class ClusterFitness:
         self.nodes = nodes
         self.voxel_step = step
         self.cache: dict[Key, PolytopeTerms] = {}
+        # the input points near each oriented pool plane and facing its way, with their weights
+        # exp(-r²/2σ²) by their distance r from it (σ = ε / FACE_BAND: the noise ε is a multiple of)
+        self.face_points: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        if problem.samples is not None:
+            cloud, cloud_normals = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in problem.samples)
+            sigma = eps / FACE_BAND
+            facing = np.cos(np.radians(FACE_FACING))
+            for pid in pool:
+                r = cloud @ planes[pid, :3] - planes[pid, 3]
+                along = cloud_normals @ planes[pid, :3]
+                for sign in (1, -1):
+                    near = np.flatnonzero((np.abs(r) <= FACE_BAND * sigma) & (sign * along >= facing))
+                    self.face_points[(int(pid), sign)] = (cloud[near], np.exp(-0.5 * (r[near] / sigma) ** 2))
+        self.support_cache: dict[tuple[Key, tuple[int, int]], float] = {}
 
     # ------------------------------------------------------------------ per polytope
     def terms(self, key: Key) -> PolytopeTerms:
@@ -214,6 +234,25 @@ class ClusterFitness:
         terms = PolytopeTerms(fp=float(fp), cover=np.packbits(near), covered=int(near.sum()), voxels=voxels)
         self.cache[key] = terms
         return terms
+
+    def support(self, key: Key, face: tuple[int, int]) -> float:
+        """How well the input points sit on one face of a polytope: the points facing the face's
+        way near its plane and inside every other half-space of the polytope and the bounds, each
+        weighted by the Gaussian of its distance to the plane at the noise σ (cached). 0 without
+        ``ClusterProblem.samples``."""
+        hit = self.support_cache.get((key, face))
+        if hit is not None:
+            return hit
+        pts, weight = self.face_points.get(face, (np.zeros((0, 3)), np.zeros(0)))
+        total = 0.0
+        if len(pts):
+            lo, hi = self.bounds
+            others = self.signed_planes[[self.index_of[ps] for ps in key if ps != face]]
+            inside = (others[:, 3][:, None] - others[:, :3] @ pts.T >= 0.0).all(axis=0)
+            inside &= np.all((pts >= lo) & (pts <= hi), axis=1)
+            total = float(weight[inside].sum())
+        self.support_cache[(key, face)] = total
+        return total
 
     def valid(self, key: Key) -> bool:
         return len(key) > 0 and self.terms(key).voxels >= self.config.min_voxels
@@ -397,6 +436,12 @@ def _tournament(scores: np.ndarray, size: int, rng: np.random.Generator) -> int:
 
 
 # ---------------------------------------------------------------------- the solver
+#: ε is this many noise σ (``StructureConfig.noise_multiple``); face support counts points within
+#: this many σ of a face's plane (:meth:`ClusterFitness.support`).
+FACE_BAND = 3.0
+#: ... whose outward normals are within this angle of the face's (degrees).
+FACE_FACING = 45.0
+
 #: Non-empty individuals the initial population holds before a spent time limit stops it: the
 #: best of a few random guesses, not the first one.
 MIN_POPULATION_AT_LIMIT = 8
@@ -442,7 +487,7 @@ def evolve_cluster(problem: ClusterProblem, config: EvolveConfig = EvolveConfig(
             best = found
     if progress is not None:
         progress.bar(total, total, label)
-    return _candidates(fit, best)
+    return _candidates(fit, refine_faces(fit, best, deadline))
 
 
 def _evolve(fit: ClusterFitness, ops: Operators, config: EvolveConfig, rng: np.random.Generator, progress,
@@ -531,6 +576,48 @@ def polish(fit: ClusterFitness, individual: Individual, deadline: Deadline | Non
         if move is None:
             return best
         best = move
+    return best
+
+
+def refine_faces(fit: ClusterFitness, individual: Individual, deadline: Deadline | None = None) -> Individual:
+    """Each face of the result moved to the near-parallel pool plane (outward normals within
+    ``face_angle``) on which the input points sit better (``ClusterFitness.support``), while the
+    fitness stays within ``face_tolerance`` per polytope of the individual's.
+
+    Parallel faces closer than the fit band ε (a table leg's outer face beside the top's side
+    plane, at noise as wide as their gap) are the same to the fitness: it counts points within ε
+    of any surface and voxels of a target blurred by the noise. Where the noisy points lie tells
+    the two planes apart. Greedy (the largest gain first) and deterministic; no individual is
+    visited twice, and the moves made so far stand once ``deadline`` is spent.
+    """
+    if not individual or not fit.face_points:
+        return individual
+    c = fit.config
+    planes = np.asarray(fit.problem.planes, dtype=np.float64)
+    floor = fit(individual) - c.face_tolerance * len(individual)
+    cos = np.cos(np.radians(c.face_angle))
+    best, seen = individual, {individual}
+    while deadline is None or not deadline.expired():
+        move, gain = None, 0.0
+        for i, key in enumerate(best):
+            used = {p for p, _ in key}
+            for j, (pid, sign) in enumerate(key):
+                own = fit.support(key, (pid, sign))
+                dots = planes[fit.pool, :3] @ (sign * planes[pid, :3])
+                for q, dot in zip(fit.pool, dots):
+                    if int(q) in used or abs(dot) < cos:
+                        continue
+                    face = (int(q), 1 if dot > 0 else -1)
+                    new = tuple(sorted(key[:j] + key[j + 1:] + (face,)))
+                    if not fit.valid(new) or fit.support(new, face) - own <= gain:
+                        continue
+                    trial = tuple(dict.fromkeys(best[:i] + (new,) + best[i + 1:]))
+                    if trial not in seen and fit(trial) >= floor:
+                        move, gain = trial, fit.support(new, face) - own
+        if move is None:
+            return best
+        best = move
+        seen.add(best)
     return best
 
 

@@ -55,6 +55,8 @@ class ClusterProblem:
         volume: the target volume (signed distance, negative inside).
         epsilon: distance tolerance in input units (points within it of a part's surface fit).
         bounds: (2, 3) box every polytope is clipped to (the object's bbox, slightly enlarged).
+        samples: the input cloud's points (n, 3) and outward normals (n, 3), noise and all, in the
+            frame of ``points``; None when the solver is given the structured points only.
     """
 
     index: int
@@ -66,6 +68,7 @@ class ClusterProblem:
     volume: "TargetVolume"
     epsilon: float
     bounds: np.ndarray
+    samples: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -105,12 +108,14 @@ def object_target(structured, extra: tuple[np.ndarray, np.ndarray] | None, volum
 def build_problems(structured, planes: np.ndarray, groups: Iterable[tuple[int, np.ndarray, np.ndarray]],
                    volume: VolumeConfig, margin: float, diagonal: float,
                    extra: tuple[np.ndarray, np.ndarray] | None = None,
-                   deadline: Deadline | None = None) -> list[ClusterProblem]:
+                   deadline: Deadline | None = None,
+                   samples: tuple[np.ndarray, np.ndarray] | None = None) -> list[ClusterProblem]:
     """One solver input per group ``(index, point mask, plane ids)`` of the structured cloud.
 
     The clipping box is the structured points' box grown by ``margin × diagonal``; the target volume
     is shared (``volume.source == "object"``, built with ``extra`` oriented samples too) or built per
-    group, within the time limit ``deadline``. Groups without points or planes are skipped.
+    group, within the time limit ``deadline``. Every problem carries the input cloud's oriented
+    ``samples`` (``ClusterProblem.samples``). Groups without points or planes are skipped.
     """
     pts, nrm = structured.points, structured.normals
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -127,5 +132,6 @@ def build_problems(structured, planes: np.ndarray, groups: Iterable[tuple[int, n
         problems.append(ClusterProblem(
             index=index, points=pts[mask], normals=nrm[mask], plane_ids=np.asarray(plane_ids), planes=planes,
             adjacency=structured.adjacency, volume=target, epsilon=float(structured.epsilon), bounds=bounds,
+            samples=samples,
         ))
     return problems
