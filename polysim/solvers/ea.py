@@ -205,7 +205,7 @@ class ClusterFitness:
         self.voxel_step = step
         self.cache: dict[Key, PolytopeTerms] = {}
         # the input points near each oriented pool plane and facing its way, with their weights
-        # exp(-r²/2σ²) by their distance r from it (σ = ε / FACE_BAND: the noise ε is a multiple of)
+        # exp(-r²/2σ²) by their distance r from it (σ = ε / FACE_BAND, the noise ε was set from)
         self.face_points: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         if problem.samples is not None:
             cloud, cloud_normals = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in problem.samples)
