@@ -7,35 +7,23 @@ import zlib
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
 from polysim.solvers.ea import ClusterFitness, EvolveConfig, refine_faces
-from polysim.solvers.problem import ClusterProblem
-from polysim.stages.volume import build_target_volume
+from test_evolve import ground_truth_problems
 
 NOISE = 0.01  # of the diagonal: a table leg (0.06 wide) is 3.8 σ, its outer face 2.5 σ inside the top's side
 
 
 @pytest.fixture(scope="module")
 def table():
-    """The table's true surface planes, noise-free samples as the structured points and a 1%-noise
-    cloud as the input samples; ε three noise σ, as the structuring stage sets it."""
-    solid = get_solid("table")
-    clean = sample_surface(solid, 12_000, random_state=0)
+    """The table's true planes and noise-free samples as the structured points
+    (``ground_truth_problems``), a 1%-noise cloud as the input samples, ε three noise σ as the
+    structuring stage sets it."""
+    solid, _, whole = ground_truth_problems("table")
     noisy = sample_surface(solid, 30_000, NOISE, random_state=1)
-    pts, lab, planes = clean.points, clean.plane_labels, clean.plane_equations
-    nrm = planes[lab, :3]
-    diag = clean.diagonal
-    pairs = cKDTree(pts).query_pairs(0.03 * diag, output_type="ndarray")
-    adj = np.zeros((len(planes), len(planes)), dtype=bool)
-    adj[lab[pairs[:, 0]], lab[pairs[:, 1]]] = True
-    adj |= adj.T
-    np.fill_diagonal(adj, False)
-    bounds = np.stack([pts.min(0) - 0.05 * diag, pts.max(0) + 0.05 * diag])
-    problem = ClusterProblem(-1, pts, nrm, np.arange(len(planes)), planes, adj, build_target_volume(pts, nrm),
-                             3.0 * NOISE * diag, bounds, samples=(noisy.points, noisy.normals))
-    return solid, problem
+    return solid, dataclasses.replace(whole, epsilon=3.0 * NOISE * noisy.diagonal,
+                                      samples=(noisy.points, noisy.normals))
 
 
 def _plane(planes: np.ndarray, normal, offset: float) -> int:
