@@ -253,7 +253,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                   for c in range(clusters.count)]
         extra = with_assumed(projected_inliers(sealed, planes), scan)
         problems = build_problems(structured, planes.equations, groups, config.volume, config.margin, diagonal,
-                                  extra, deadline, (sealed.points, sealed.normals))
+                                  extra, deadline, samples=(sealed.points, sealed.normals))
         target = (problems[0].volume if problems and config.volume.source == "object"
                   else object_target(structured, extra, config.volume, diagonal, deadline))
         if scan.is_open:  # the space the closed cloud encloses is inside, whatever sheets it holds

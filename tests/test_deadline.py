@@ -165,9 +165,9 @@ def test_pipeline_hands_the_time_limit_to_planes_and_volume(monkeypatch):
         clock[0] = 100.0  # the limit is spent while the planes are found
         return out
 
-    def build_spy(*args):
+    def build_spy(*args, **kwargs):
         seen["volume"] = args[-1].expired()
-        problems = build(*args)
+        problems = build(*args, **kwargs)
         seen["spacing"] = problems[0].volume.spacing
         return problems
 
