@@ -193,7 +193,7 @@ def test_frontier_is_separate_from_the_judged_solids():
     assert len(SOLIDS) == 12 and not set(SOLIDS) & set(FRONTIER)
     counts = {name: get_solid(name).part_count for name in FRONTIER}
     assert counts == {"staircase": 12, "shelf_grid": 10, "city_block": 25, "thin_box": 5, "slotted_plate": 6,
-                      "arch_bridge": 17}
+                      "arch_bridge": 13}
     assert len(get_solid("city_block").surface_planes) >= 100
     thin = get_solid("thin_box")
     walls = thin.parts[0].vertices  # the floor
@@ -208,3 +208,19 @@ def test_arch_bridge_pieces_are_convex_only_above_one_chord():
     a, b = bridge.parts[5], bridge.parts[6]
     hull = Polytope.from_points(np.vstack([a.vertices, b.vertices]))
     assert hull.volume > union_manifold([a, b]).volume() * (1 + 1e-6)
+
+
+def test_arch_bridge_pairs_chords_of_neighbouring_spans_into_one_convex_part():
+    bridge = get_solid("arch_bridge")
+    # the solid by its profile: deck, piers and the stone between each arch polyline and the deck
+    width, deck_lo, deck_hi, pier, span, spring, crown, over = 0.3, 0.5, 0.58, 0.08, 0.4, 0.2, 0.44, 0.1
+    u = np.linspace(0.0, 1.0, 5)
+    arch = spring + (crown - spring) * np.sin(np.pi * u)
+    above_arch = np.sum((deck_lo - (arch[1:] + arch[:-1]) / 2) * np.diff(span * u))
+    profile = (2 * over + 4 * pier + 3 * span) * (deck_hi - deck_lo) + 4 * pier * deck_lo + 3 * above_arch
+    assert bridge.volume == pytest.approx(profile * width, rel=1e-9)
+    # a paired piece spans a pier: over each span it sits on one chord, over the pier its lower edge
+    # dips below the springing line into the stone
+    lo, hi = bridge.parts[7].bounds
+    assert lo[0] < over + pier + span < over + 2 * pier + span < hi[0]
+    assert lo[2] < spring

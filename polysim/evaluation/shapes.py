@@ -312,10 +312,17 @@ def slotted_plate() -> TestSolid:
 
 
 def arch_bridge() -> TestSolid:
-    """A deck over four piers with three arched spans, each arch a polyline of four chords; above
-    each chord a convex prism reaches up to the deck's top (17 parts: the deck, whose ends overhang
-    the outer piers, four piers and twelve arch pieces, since the region above a polygonal arch is
-    convex only above one chord).
+    """A deck over four piers with three arched spans, each arch a polyline of four chords (13
+    parts: the deck, whose ends overhang the outer piers, four piers and eight arch pieces).
+
+    Within one span the region above a polygonal arch is convex only above one chord, but a
+    descending chord of one span and an ascending chord of the next bound one convex piece: above
+    the pier between them the lower edge of the piece's hull dips into solid stone. So the second
+    half of each span pairs with the first half of the next (outer chord with outer chord, inner
+    with inner), and only the first half of the first span and the second half of the last stand
+    alone: 2 + 2 + 2 + 2 pieces. Fewer cannot do: a part touching the arch touches at most one
+    chord per span and one span on each side of a pier, a pier's foot or the deck's overhanging
+    corners share a convex part with no arch piece, and none with each other.
 
     Neighbouring pieces reach a little past each other along their chords, and the first and last
     chord of a span into the piers, so parts overlap rather than touch."""
@@ -328,17 +335,25 @@ def arch_bridge() -> TestSolid:
         x += pier + span
     parts = [_box([0, 0, deck_lo], [x - span + over, width, deck_hi])] + piers
     u = np.linspace(0.0, 1.0, 5)
+    chords = []  # per span, the x-z profile above each of its four chords
     for k in range(3):
         a = over + pier + k * (pier + span)
         xs = a + span * u
         zs = spring + (crown - spring) * np.sin(np.pi * u)  # concave: the opening is convex
+        profiles = []
         for m in range(4):
             slope = (zs[m + 1] - zs[m]) / (xs[m + 1] - xs[m])
             reach = pier / 2 if m in (0, 3) else 0.01
             xa = xs[m] - (reach if m == 0 else 0.01)
             xb = xs[m + 1] + (reach if m == 3 else 0.01)
             za, zb = zs[m] + slope * (xa - xs[m]), zs[m] + slope * (xb - xs[m])
-            parts.append(_prism(np.array([[xa, za], [xb, zb], [xb, deck_hi], [xa, deck_hi]]), 0.0, width))
+            profiles.append(np.array([[xa, za], [xb, zb], [xb, deck_hi], [xa, deck_hi]]))
+        chords.append(profiles)
+    pieces = [chords[0][0], chords[0][1]]
+    for k in range(2):  # chord 3 of span k with chord 0 of span k + 1, chord 2 with chord 1
+        pieces += [np.vstack([chords[k][3], chords[k + 1][0]]), np.vstack([chords[k][2], chords[k + 1][1]])]
+    pieces += [chords[2][2], chords[2][3]]
+    parts += [_prism(profile, 0.0, width) for profile in pieces]
     return TestSolid("arch_bridge", tuple(parts))
 
 
