@@ -28,7 +28,7 @@ COLUMNS = (
     "fid_volume_iou", "fid_mesh_iou", "fid_ok", "fid_failures", "against_ok", "against_failures", "stages", "time_total", "rss_base_mb", "rss_peak_mb",
     "result_hash", "extra", "status", "error",
 )
-POLYSIM = ("polysim-ea", "polysim-exact")
+POLYSIM = ("polysim-ea", "polysim-exact", "polysim-auto")
 PEERS = ("coacd-poisson", "coacd-exact", "vhacd")
 IOU_MIN, IOU_MEAN, DIST_MAX, COUNT_RATE, MEDIAN_SECONDS = 0.95, 0.97, 0.003, 0.90, 10.0
 SAME_IOU, SAME_DIST = 1e-4, 1e-5  # "same result" across seeds: IoU and distance (fraction of diagonal)
@@ -235,7 +235,7 @@ def plots(records, out: Path, scal: dict) -> list[Path]:
 
     paths = []
     methods = [m for m in POLYSIM + PEERS + ("oracle",) if any(r["method"] == m for r in records)]
-    colours = dict(zip(POLYSIM + PEERS + ("oracle",), ("C0", "C2", "C3", "C1", "C4", "C7")))
+    colours = dict(zip(POLYSIM + PEERS + ("oracle",), ("C0", "C2", "C5", "C3", "C1", "C4", "C7")))
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for k, m in enumerate(methods):

@@ -36,7 +36,9 @@ POLYSIM_METHODS = ("polysim-ea", "polysim-exact")
 PEER_METHODS = ("coacd-poisson", "coacd-exact", "vhacd")
 DEFAULT_METHODS = POLYSIM_METHODS + PEER_METHODS
 QUICK_METHODS = ("polysim-ea", "polysim-exact", "coacd-exact", "vhacd")
-ALL_METHODS = DEFAULT_METHODS + ("oracle",)
+#: ``polysim-auto`` is polysim's default (``Config.solver = "auto"``: the EA or the exact solver by plane
+#: count); on the judged solids it is the EA run again, so it runs only when asked for.
+ALL_METHODS = DEFAULT_METHODS + ("polysim-auto", "oracle")
 #: The exact solver is rerun with this seed on the judged cases: issue 9 asks "same result for any seed".
 DETERMINISM_SEED = 1
 SURFACE_SAMPLES = 5000  # per direction, for the symmetric surface distance (20000 changed no digit shown)
@@ -147,8 +149,8 @@ def _polysim(built, solver: str, seed: int):
     log = io.StringIO()
     progress = Progress(quiet=False, stream=log)
     rec = reconstruct(built.cloud, Config(solver=solver), seed=seed, progress=progress)
-    extra = {"planes": int(len(rec.planes.equations)), "curved": rec.info.get("curved")}
-    if solver == "exact":
+    extra = {"planes": int(len(rec.planes.equations)), "curved": rec.info.get("curved"), "solver": rec.info.get("solver")}
+    if rec.info.get("solver") == "exact":
         found = re.findall(r"(\d+) BSP cells, (\d+) cells \((\d+) inside\), (\d+) candidates", log.getvalue())
         sums = [sum(int(f[i]) for f in found) for i in range(4)]
         extra.update(zip(("bsp_cells", "cells", "inside_cells", "candidates"), sums), problems=len(found),

@@ -12,7 +12,7 @@ from typing import Any
 from polysim.errors import PolysimError
 from polysim.io.downsample import DownsampleConfig
 from polysim.io.normals import NormalConfig
-from polysim.solvers import SOLVERS
+from polysim.solvers import SOLVER_NAMES, SOLVERS
 from polysim.solvers.ea import EvolveConfig
 from polysim.solvers.exact import ExactConfig
 from polysim.solvers.problem import MARGIN, MAX_OBJECT_PLANES
@@ -43,14 +43,17 @@ class Config:
     Attributes:
         planes, structure, clustering, volume, filter: the stages' configs (``polysim.stages``).
         evolve, exact: the settings of the two solvers (``polysim.solvers.ea``, ``.exact``).
-        solver: a name in ``polysim.solvers.SOLVERS``: "ea" (the paper's evolutionary algorithm) or
-            "exact" (plane arrangement + minimum cover).
+        solver: "auto" (the EA up to ``max_object_planes`` planes, the exact solver beyond: see
+            :meth:`solver_for`) or a name in ``polysim.solvers.SOLVERS``: "ea" (the paper's
+            evolutionary algorithm) or "exact" (plane arrangement + minimum cover).
         scope: what the solver is given: "object" (one problem with every plane; the clustering
             stage is skipped), "cluster" (one problem per weakly convex cluster, the paper) or
             "auto" (the object up to ``max_object_planes`` planes, clusters beyond); None takes the
             solver's default ("object" for both; the exact solver splits a large object into boxes itself,
             ``ExactConfig.leaf_planes``). See :meth:`object_scope`.
-        max_object_planes: the plane count up to which ``scope="auto"`` solves the whole object.
+        max_object_planes: the most planes an object may have to be solved as one problem: by the
+            EA under ``solver="auto"`` (the exact solver beyond), whole under ``scope="auto"``
+            (clusters beyond).
         margin: the box every polytope is clipped to is the object's bounding box grown by this
             fraction of its diagonal.
         time_limit: wall-clock seconds for the reconstruction once the input is read, or None
@@ -77,7 +80,7 @@ class Config:
     structure: StructureConfig = field(default_factory=StructureConfig)
     clustering: ClusterConfig = field(default_factory=ClusterConfig)
     volume: VolumeConfig = field(default_factory=VolumeConfig)
-    solver: str = "ea"
+    solver: str = "auto"
     evolve: EvolveConfig = field(default_factory=EvolveConfig)
     exact: ExactConfig = field(default_factory=ExactConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
@@ -97,8 +100,8 @@ class Config:
         if self.time_limit is not None and not (isinstance(self.time_limit, (int, float))
                                                 and 0.0 < self.time_limit < float("inf")):
             raise PolysimError(f"config: time_limit must be a positive number of seconds or None, got {self.time_limit!r}")
-        if self.solver not in SOLVERS:
-            raise PolysimError(f"config: solver must be one of {tuple(SOLVERS)}, got {self.solver!r}")
+        if self.solver not in SOLVER_NAMES:
+            raise PolysimError(f"config: solver must be one of {SOLVER_NAMES}, got {self.solver!r}")
         if self.scope is not None and self.scope not in SCOPES:
             raise PolysimError(f"config: scope must be one of {', '.join(SCOPES)} or unset, got {self.scope!r}")
         if not (isinstance(self.max_object_planes, int) and self.max_object_planes >= 0):
@@ -115,10 +118,23 @@ class Config:
         part) while the solver splits the object into its parts itself. ``"auto"`` still clusters
         objects with many planes, whose whole-object arrangement would grow too large.
         """
-        scope = self.scope or SOLVERS[self.solver].scope
+        scope = self.scope or SOLVERS[self.solver_for(n_planes)].scope
         if scope == "auto":
             return int(n_planes) <= self.max_object_planes
         return scope == "object"
+
+    def solver_for(self, n_planes: int) -> str:
+        """The solver that runs on an object of ``n_planes`` planes: ``solver`` itself, or for "auto"
+        the EA up to ``max_object_planes`` planes and the exact solver beyond.
+
+        On small objects the EA is the more robust of the two (noise, outliers, hostile input); a
+        large one needs more parts than the EA's individuals hold (``EvolveConfig.max_polytopes``)
+        and a search it cannot cover, while the exact solver splits it into boxes
+        (``ExactConfig.leaf_planes``) and covers any number of parts.
+        """
+        if self.solver != "auto":
+            return self.solver
+        return "ea" if int(n_planes) <= self.max_object_planes else "exact"
 
     def with_stage(self, name: str, **changes) -> "Config":
         """A copy with fields of one section replaced (e.g. ``with_stage("clustering", method="wcseg")``)."""
@@ -188,7 +204,7 @@ class Config:
 def _lift_solver_scope(data: dict) -> dict:
     """``data`` with the solver sections' former ``scope`` / ``max_object_planes`` moved to the top."""
     data = dict(data)
-    active = {"ea": "evolve", "exact": "exact"}.get(data.get("solver", "ea"))
+    active = {"auto": "evolve", "ea": "evolve", "exact": "exact"}.get(data.get("solver", "auto"))
     for section in ("evolve", "exact"):
         table = data.get(section)
         if not isinstance(table, dict) or not ({"scope", "max_object_planes"} & set(table)):

@@ -101,7 +101,8 @@ class Reconstruction:
             in the unit frame the stages work in (``unit_frame``: centred, unit diagonal).
         fidelity: the parts measured against the cloud and that volume
             (``polysim.checks.fidelity.Fidelity``), also written to the JSON.
-        info: what the run did beyond the config: ``time_limit_reached`` (bool) and ``downsample``
+        info: what the run did beyond the config: ``time_limit_reached`` (bool), ``solver`` (the
+            solver that ran, a name in ``polysim.solvers.SOLVERS``; what "auto" chose) and ``downsample``
             (``polysim.io.downsample.downsample``'s info: ``downsampled``, ``input_points``,
             ``output_points``, ``cell``...) and, for an open scan, ``open_scan``
             (``polysim.stages.open_scan.OpenScan.to_dict``: ground points left out, the floor
@@ -189,6 +190,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         seed: seeds the one Generator every random step draws from (same seed -> same result).
             Ignored by solvers that promise the same parts for any seed (``Solver.seeded`` False:
             "exact"); their runs' few random steps (RANSAC hypotheses, subsamples) draw from seed 0.
+            "auto" draws from the seed whichever solver it picks.
         progress: reporter for stage names and EA bars; silent when None.
 
     Raises:
@@ -204,8 +206,8 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         if fields is not None:
             parts = [Part(*p) for p in fields.pop("parts")]
             return Reconstruction(polytopes=parts, config=config, **fields)
-    solver = SOLVERS[config.solver]
-    rng = np.random.default_rng(seed if solver.seeded else 0)
+    seeded = config.solver not in SOLVERS or SOLVERS[config.solver].seeded  # "auto" may run the EA
+    rng = np.random.default_rng(seed if seeded else 0)
     with progress.stage("load"):
         given = load_input(cloud_or_path, config.normals, estimate_missing=False)
         thinned = config.max_points is not None and len(given) > config.max_points
@@ -234,6 +236,10 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
         planes = extract_closed_planes(sealed, scan, extract_planes, config.planes, random_state=rng, deadline=deadline)
         if len(planes) == 0:
             raise PolysimError(f"{cloud.name}: no planes found")
+    solver_name = config.solver_for(len(planes))
+    solver = SOLVERS[solver_name]
+    if solver_name != config.solver:
+        progress.message(f"solver: {solver_name} ({config.solver}: {len(planes)} planes)")
     with progress.stage("structure"):
         structured = structure(sealed, planes, config.structure)
         if len(structured) == 0:
@@ -316,7 +322,7 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
                                        epsilon=float(structured.epsilon) * scale),
         timings=dict(progress.timings), config=config, cloud=out_cloud, name=cloud.name,
         units=str(cloud.meta.get("units", "input")), diagonal=float(diagonal) * scale,
-        info={"time_limit_reached": deadline.hit, "downsample": sampled, "curved": curved,
+        info={"time_limit_reached": deadline.hit, "downsample": sampled, "curved": curved, "solver": solver_name,
               **({"open_scan": scan.in_frame(centre, scale).to_dict()} if scan.is_open else {})},
         volume=target, fidelity=fidelity,
     )

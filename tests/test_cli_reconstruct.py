@@ -157,4 +157,4 @@ def test_clustering_and_solver_flags_select_the_papers_pipeline(tmp_path):
     assert config.scope == "cluster" and not config.object_scope(3)
     assert config.clustering.method == "wcseg" and config.solver == "exact"
     default = build_config(ReconstructOptions())
-    assert default.scope is None and default.solver == "ea" and default.object_scope(100)
+    assert default.scope is None and default.solver == "auto" and default.object_scope(100)

@@ -11,6 +11,7 @@ from exporters import ExportOptions
 from polysim.commands.asset_options import (add_asset_arguments, add_decomposition_arguments,
                                             decomposition_settings, export_options)
 from polysim.errors import PolysimError, printable
+from polysim.solvers.problem import MAX_OBJECT_PLANES
 
 DEFAULT_FORMATS = "mjcf,urdf,gltf"
 
@@ -41,8 +42,8 @@ def add_arguments(p: argparse.ArgumentParser, with_input: bool = True) -> None:
     p.add_argument("--clustering", choices=("parts", "los", "wcseg"),
                    help="cluster into weakly convex parts first and solve each, as the paper (default: solve "
                    "the whole object; the exact solver's scope 'auto' clusters objects of more than 24 planes)")
-    p.add_argument("--solver", help="polytope solver, a name in polysim.solvers.SOLVERS: ea or exact "
-                   "(default: from config, else ea)")
+    p.add_argument("--solver", help=f"polytope solver: auto (the EA for objects of up to {MAX_OBJECT_PLANES} planes, "
+                   "the exact solver beyond), ea or exact (default: from config, else auto)")
     p.add_argument("--config", type=Path, help="JSON or TOML file of stage settings")
     p.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="wall-clock budget of the reconstruction after reading the input; when it runs out the best result so "
@@ -273,6 +274,8 @@ def summary(result, input_path, check=None) -> str:
                         if mesh["budget_bound_hulls"] else ""))
     for side in (result.info.get("open_scan") or {}).get("closed_sides", ()):
         lines.append(f"  open     {side}")
+    if result.info.get("solver") and result.info["solver"] != result.config.solver:
+        lines.append(f"  solver   {result.info['solver']} ({result.config.solver}: {len(result.planes)} planes)")
     if result.info.get("time_limit_reached"):
         lines.append(f"  warning  time limit reached ({result.config.time_limit:g} s): best result so far")
     if result.fidelity is not None:

@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     p.add_argument("--time-limit", type=float, metavar="SECONDS", help="polytope search budget per link mesh")
     add_decomposition_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
-    p.add_argument("--solver", help="polytope solver (ea or exact)")
+    p.add_argument("--solver", help="polytope solver (auto, ea or exact)")
     p.add_argument("--config", type=Path, help="JSON or TOML file of stage settings")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
