@@ -320,9 +320,10 @@ def arch_bridge() -> TestSolid:
     the pier between them the lower edge of the piece's hull dips into solid stone. So the second
     half of each span pairs with the first half of the next (outer chord with outer chord, inner
     with inner), and only the first half of the first span and the second half of the last stand
-    alone: 2 + 2 + 2 + 2 pieces. Fewer cannot do: a part touching the arch touches at most one
-    chord per span and one span on each side of a pier, a pier's foot or the deck's overhanging
-    corners share a convex part with no arch piece, and none with each other.
+    alone: 2 + 2 + 2 + 2 pieces. Fewer cannot do: a convex part touches at most one chord of a
+    span and at most two neighbouring spans (a descending chord, then an ascending one); a pier's
+    foot shares a convex part with no arch piece, no other pier's foot and no underside corner of
+    the deck's overhangs, and those corners share one with no arch piece.
 
     Neighbouring pieces reach a little past each other along their chords, and the first and last
     chord of a span into the piers, so parts overlap rather than touch."""
