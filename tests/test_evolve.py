@@ -255,19 +255,14 @@ def test_whole_object_table_finds_its_four_thin_legs():
     parallel pairs, so the G_N walk rarely draws one whole, and a leg missing one plane leaks far
     out of the target and is never kept. Random polytopes are closed with the seed-side planes
     that raise F_p; without that the EA returned 2-4 parts here (IoU 0.85-0.95)."""
-    import zlib
-
     import polysim
-    from polysim.geometry.cloud import PointCloud
+    from benchmarks.cases import build_case, synthetic_case
     from polysim.evaluation.metrics import volume_iou as mesh_iou
 
-    seed = zlib.crc32(b"table/n0.003/o0.01/30k") & 0x7FFFFFFF  # the benchmark case's seed
-    base = get_solid("table")
-    solid = base.transformed(random_rigid_transform(seed, size=base.diagonal))
-    sample = sample_surface(solid, 30_000, 0.003, 0.01, random_state=seed + 1)
-    rec = polysim.reconstruct(PointCloud(sample.points, sample.normals, name="table"), seed=0)
+    built = build_case(synthetic_case("table", 30_000, 0.003, 0.01, "base"))
+    rec = polysim.reconstruct(built.cloud, seed=0)
     assert len(rec.polytopes) == 5
-    assert mesh_iou(rec.meshes(), solid) >= 0.95
+    assert mesh_iou(rec.meshes(), built.reference) >= 0.95
 
 
 def test_filter_keeps_bars_bridging_slots():

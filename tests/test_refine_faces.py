@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import zlib
 
 import numpy as np
 import pytest
 
-from polysim.evaluation.shapes import get_solid, random_rigid_transform, sample_surface
+from polysim.evaluation.shapes import sample_surface
 from polysim.solvers.ea import ClusterFitness, EvolveConfig, refine_faces
 from test_evolve import ground_truth_problems
 
@@ -80,13 +79,10 @@ def test_table_at_one_percent_noise_keeps_its_legs_thin():
     """Regression (benchmark case ``table/n0.01/o0.01/30k``): its legs took the top's side planes
     (IoU 0.824, the legs 0.10-0.16 wide instead of 0.06)."""
     import polysim
-    from polysim.geometry.cloud import PointCloud
+    from benchmarks.cases import build_case, synthetic_case
     from polysim.evaluation.metrics import volume_iou
 
-    seed = zlib.crc32(b"table/n0.01/o0.01/30k") & 0x7FFFFFFF  # the benchmark case's seed
-    base = get_solid("table")
-    solid = base.transformed(random_rigid_transform(seed, size=base.diagonal))
-    sample = sample_surface(solid, 30_000, 0.01, 0.01, random_state=seed + 1)
-    rec = polysim.reconstruct(PointCloud(sample.points, sample.normals, name="table"), seed=0)
+    built = build_case(synthetic_case("table", 30_000, 0.01, 0.01, "base"))
+    rec = polysim.reconstruct(built.cloud, seed=0)
     assert len(rec.polytopes) == 5
-    assert volume_iou(rec.meshes(), list(solid.parts)) >= 0.94
+    assert volume_iou(rec.meshes(), built.reference) >= 0.94
