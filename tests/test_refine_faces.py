@@ -11,6 +11,7 @@ from polysim.evaluation.shapes import sample_surface
 from polysim.solvers.ea import ClusterFitness, EvolveConfig, refine_faces
 from test_evolve import ground_truth_problems
 
+PAYING = EvolveConfig(face_tolerance=0.01)  # faces may cost fitness for support (not the default)
 NOISE = 0.01  # of the diagonal: a table leg (0.06 wide) is 3.8 σ, its outer face 2.5 σ inside the top's side
 
 
@@ -58,19 +59,21 @@ def test_a_leg_on_the_tops_side_plane_moves_to_its_own_face(table):
     solid, problem = table
     truth = _parts(solid, np.asarray(problem.planes))
     start, leg_face, top_side = _leg_on_the_tops_side(problem, truth)
-    fit = ClusterFitness(problem, EvolveConfig(), np.random.default_rng(0))
+    fit = ClusterFitness(problem, PAYING, np.random.default_rng(0))
     leg = next(i for i, k in enumerate(start) if (top_side, 1) in k and len(k) == 6 and k != truth[0])
     assert fit.support(truth[leg], (leg_face, 1)) > 2 * fit.support(start[leg], (top_side, 1))
     assert refine_faces(fit, start) == truth
+    free = ClusterFitness(problem, EvolveConfig(), np.random.default_rng(0))
+    assert refine_faces(free, start) == truth  # noise-free structured points: the move costs no fitness
 
 
 def test_true_faces_stay_and_nothing_moves_without_samples(table):
     solid, problem = table
     truth = _parts(solid, np.asarray(problem.planes))
-    fit = ClusterFitness(problem, EvolveConfig(), np.random.default_rng(0))
+    fit = ClusterFitness(problem, PAYING, np.random.default_rng(0))
     assert refine_faces(fit, truth) == truth
     start, _, _ = _leg_on_the_tops_side(problem, truth)
-    bare = ClusterFitness(dataclasses.replace(problem, samples=None), EvolveConfig(), np.random.default_rng(0))
+    bare = ClusterFitness(dataclasses.replace(problem, samples=None), PAYING, np.random.default_rng(0))
     assert refine_faces(bare, start) == start
 
 
@@ -82,7 +85,9 @@ def test_table_at_one_percent_noise_keeps_its_legs_thin():
     from benchmarks.cases import build_case, synthetic_case
     from polysim.evaluation.metrics import volume_iou
 
+    from polysim.config import Config
+
     built = build_case(synthetic_case("table", 30_000, 0.01, 0.01, "base"))
-    rec = polysim.reconstruct(built.cloud, seed=0)
+    rec = polysim.reconstruct(built.cloud, Config(evolve=PAYING), seed=0)
     assert len(rec.polytopes) == 5
     assert volume_iou(rec.meshes(), built.reference) >= 0.94

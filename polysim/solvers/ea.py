@@ -80,7 +80,9 @@ class EvolveConfig:
         face_angle: a face of the result may move to another pool plane whose outward normal is
             within this angle of its own (degrees; :func:`refine_faces`).
         face_tolerance: ... while the fitness drops by at most this much per polytope of the result
-            (dimensionless, the fitness's scale).
+            (dimensionless, the fitness's scale). 0 moves a face only where the fitness does not drop:
+            paying fitness for support mends thin legs at high noise but misplaces faces on some
+            multi-part objects and real scans (CHANGELOG), so it is not the default.
     """
 
     population: int = 50
@@ -102,7 +104,7 @@ class EvolveConfig:
     min_voxels: int = 4
     restarts: int = 3
     face_angle: float = 10.0
-    face_tolerance: float = 0.01
+    face_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.population < 2 or self.tournament < 1 or self.max_polytopes < 1 or self.restarts < 1:
