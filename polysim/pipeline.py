@@ -238,8 +238,6 @@ def reconstruct(cloud_or_path: PointCloud | str | os.PathLike, config: Config | 
             raise PolysimError(f"{cloud.name}: no planes found")
     solver_name = config.solver_for(len(planes))
     solver = SOLVERS[solver_name]
-    if solver_name != config.solver:
-        progress.message(f"solver: {solver_name} ({config.solver}: {len(planes)} planes)")
     with progress.stage("structure"):
         structured = structure(sealed, planes, config.structure)
         if len(structured) == 0:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 
 import pytest
 
@@ -11,7 +10,6 @@ from polysim.errors import PolysimError
 from polysim.evaluation.metrics import volume_iou
 from polysim.pipeline import Config, reconstruct
 from polysim.solvers import SOLVER_NAMES
-from polysim.util.progress import Progress
 
 
 def test_auto_picks_the_ea_up_to_max_object_planes_and_the_exact_solver_beyond():
@@ -30,9 +28,8 @@ def test_auto_picks_the_ea_up_to_max_object_planes_and_the_exact_solver_beyond()
 def test_the_default_gives_a_twelve_step_staircase_its_twelve_parts():
     """28 planes, 12 parts: more than the EA's individuals hold (it gave 22 parts at IoU 0.90)."""
     built = cases.build_case(cases.synthetic_case("staircase", 30_000, 0.003, 0.01, "frontier"))
-    stream = io.StringIO()
-    result = reconstruct(built.cloud, seed=0, progress=Progress(quiet=False, stream=stream))
-    assert result.info["solver"] == "exact" and "solver: exact (auto: 28 planes)" in stream.getvalue()
+    result = reconstruct(built.cloud, seed=0)
+    assert result.info["solver"] == "exact"
     assert len(result.polytopes) == 12 and volume_iou(result.meshes(), built.reference) >= 0.99
 
 
